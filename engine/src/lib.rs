@@ -19,6 +19,8 @@ pub mod orbit;
 pub mod raycast;
 pub mod render;
 pub mod texture;
+#[doc(hidden)]
+pub mod testing;
 
 pub use error::{Error, Result};
 
