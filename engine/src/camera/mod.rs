@@ -17,7 +17,11 @@ pub mod exif;
 pub mod pose;
 pub mod sensor;
 
+pub use self::exif::{
+    PhotoInfo, TimeOffset, read_photo_info, read_photo_info_from_bytes, verify_jpeg,
+};
 pub use pose::{OrientationMode, Pointing};
+pub use sensor::{intrinsics_for_photo, sensor_size_m};
 
 use glam::{DMat3, DVec3};
 
