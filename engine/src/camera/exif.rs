@@ -206,12 +206,18 @@ pub fn read_photo_info_from_bytes(bytes: &[u8], name: &Path) -> Result<PhotoInfo
 ///
 /// `name` is only used in error messages.
 pub fn verify_jpeg(bytes: &[u8], name: &Path) -> Result<()> {
-    check_jpeg_markers(bytes).map_err(|m| Error::decode(name, m))?;
+    check_jpeg_structure(bytes, name)?;
     let decoder = image::codecs::jpeg::JpegDecoder::new(Cursor::new(bytes))
         .map_err(|e| Error::decode(name, format!("JPEG header: {e}")))?;
     image::DynamicImage::from_decoder(decoder)
         .map_err(|e| Error::decode(name, format!("JPEG data: {e}")))?;
     Ok(())
+}
+
+/// The marker walk of [`verify_jpeg`] alone (no decode): cheap, and enough
+/// to reject a truncated file before a lenient decoder pads it with grey.
+pub fn check_jpeg_structure(bytes: &[u8], name: &Path) -> Result<()> {
+    check_jpeg_markers(bytes).map_err(|m| Error::decode(name, m))
 }
 
 /// The JPEG's stored pixel size from its frame header.

@@ -1,1 +1,387 @@
-//! (in progress)
+//! The global night-lights texture: linear luminance on an equirectangular
+//! (plate carrée) grid, with a mip pyramid for filtered sampling.
+//!
+//! Conventions:
+//! - The grid is global and 2:1 (width = 2 × height). Texel (i, j) covers
+//!   longitudes [−180 + i·360/W, −180 + (i+1)·360/W) degrees and latitudes
+//!   from 90 − j·180/H down to 90 − (j+1)·180/H; its centre is at
+//!   (i + 0.5, j + 0.5). Column 0 starts at the antimeridian, row 0 at the
+//!   North Pole (GDAL's north-up geotransform `[−180, 360/W, 0, 90, 0, −180/H]`).
+//! - Values are **linear** luminance, Y = 0.2126 R + 0.7152 G + 0.0722 B of
+//!   linear (decoded) sRGB. For 8-bit images 1.0 is a white pixel, so values
+//!   are in 0..1; floating-point sources (EXR, GeoTIFF) keep their own scale
+//!   (e.g. radiance).
+//! - An optional *black level* (the colour products' dark ocean and land
+//!   floor) is subtracted at load and the result clamped at 0, so that only
+//!   lights remain. It is in the same linear luminance units.
+//! - Level 0 is the full grid; level k+1 halves each side (rounding up) by
+//!   area averaging, down to 1×1.
+
+mod decode;
+mod resample;
+pub mod srgb;
+
+use std::f64::consts::{FRAC_PI_2, PI, TAU};
+use std::path::{Path, PathBuf};
+
+use crate::{Error, Result};
+
+/// How to find the floor subtracted from every texel at load.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum BlackLevel {
+    /// Estimate it from the data: the [`BlackLevel::AUTO_PERCENTILE`]-th
+    /// percentile of all texels. Lights cover a few per cent of the globe and
+    /// the dark ocean most of it, so this lands on the ocean floor; a product
+    /// whose background is already 0 gets 0.
+    Auto,
+    /// Subtract this linear luminance.
+    Fixed(f32),
+    /// Keep the values as they are.
+    None,
+}
+
+impl BlackLevel {
+    /// The percentile used by [`BlackLevel::Auto`].
+    ///
+    /// Measured on the shared textures (linear luminance, 1 = white): the
+    /// VIIRS Black Marble colour mosaic has a uniform ocean of 0.00175
+    /// (≈ sRGB (5, 5, 15)) over the 5th–60th percentiles of its non-zero
+    /// texels, a land background of 0.003 (Amazon) – 0.019 (Sahara), ice at
+    /// 0.032–0.035, and lit cities at 0.7–1.0 (Paris 0.98); the 25th
+    /// percentile is the ocean value. The DMSP-era textures give 0.0002 and
+    /// 0 (their oceans are black).
+    pub const AUTO_PERCENTILE: f64 = 25.0;
+}
+
+/// Options of [`Texture::load_with`] and [`Texture::from_luminance_with`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TextureOptions {
+    /// Floor to subtract (default [`BlackLevel::Auto`]).
+    pub black_level: BlackLevel,
+    /// Downsample at load (area averaging) to at most this width, keeping
+    /// 2:1; the width used is `max_width` rounded down to an even number.
+    /// `None` keeps the full resolution (16384×8192 takes 512 MB + 170 MB of mips).
+    pub max_width: Option<usize>,
+}
+
+impl Default for TextureOptions {
+    fn default() -> Self {
+        TextureOptions {
+            black_level: BlackLevel::Auto,
+            max_width: None,
+        }
+    }
+}
+
+/// One level of the pyramid, row-major from the North Pole.
+#[derive(Clone)]
+struct Level {
+    width: usize,
+    height: usize,
+    texels: Vec<f32>,
+}
+
+impl Level {
+    /// Bilinear interpolation between the four nearest texel centres at the
+    /// normalised position `u` ∈ [0, 1) (east from the antimeridian, already
+    /// wrapped) and `v` ∈ [0, 1] (south from the North Pole); longitude
+    /// wraps, rows clamp at the poles.
+    #[inline]
+    fn bilinear(&self, u: f64, v: f64) -> f32 {
+        let (w, h) = (self.width, self.height);
+        let x = u * w as f64 - 0.5;
+        let y = (v * h as f64 - 0.5).clamp(0.0, (h - 1) as f64);
+        let (xf, yf) = (x.floor(), y.floor());
+        let (fx, fy) = ((x - xf) as f32, (y - yf) as f32);
+        // x ≥ −0.5, so xf ≥ −1: column −1 is the last column.
+        let i0 = if xf < 0.0 {
+            w - 1
+        } else {
+            (xf as usize).min(w - 1)
+        };
+        let i1 = if i0 + 1 == w { 0 } else { i0 + 1 };
+        let j0 = yf as usize;
+        let j1 = (j0 + 1).min(h - 1);
+        let (r0, r1) = (
+            &self.texels[j0 * w..(j0 + 1) * w],
+            &self.texels[j1 * w..(j1 + 1) * w],
+        );
+        let top = r0[i0] + fx * (r0[i1] - r0[i0]);
+        let bottom = r1[i0] + fx * (r1[i1] - r1[i0]);
+        top + fy * (bottom - top)
+    }
+}
+
+/// A global equirectangular luminance texture with its mip pyramid.
+#[derive(Clone)]
+pub struct Texture {
+    levels: Vec<Level>,
+    source: PathBuf,
+    black_level: f32,
+}
+
+impl std::fmt::Debug for Texture {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Texture")
+            .field("source", &self.source)
+            .field("width", &self.width())
+            .field("height", &self.height())
+            .field("levels", &self.levels.len())
+            .field("black_level", &self.black_level)
+            .finish()
+    }
+}
+
+impl Texture {
+    /// Load a texture with the default options (automatic black level, full
+    /// resolution).
+    pub fn load(path: &Path) -> Result<Texture> {
+        Texture::load_with(path, &TextureOptions::default())
+    }
+
+    /// Load a texture: JPEG or PNG (8- or 16-bit sRGB, grey or colour; alpha
+    /// multiplies the light), OpenEXR (first layer, a `Y` channel or
+    /// `R`,`G`,`B`, linear). The format is taken from the file's first bytes,
+    /// not its name.
+    ///
+    /// # Errors
+    /// [`Error::Io`], [`Error::Decode`] naming the file (unknown format,
+    /// corrupt data, a grid that is not 2:1), [`Error::Limits`].
+    pub fn load_with(path: &Path, opts: &TextureOptions) -> Result<Texture> {
+        let (width, height, data) = decode::read_luminance(path)?;
+        Texture::from_luminance_with(width, height, data, path, opts)
+    }
+
+    /// A texture from linear luminance already in memory, taken as it is (no
+    /// black level, full resolution). `source` names it in messages.
+    pub fn from_luminance(
+        width: usize,
+        height: usize,
+        data: Vec<f32>,
+        source: &Path,
+    ) -> Result<Texture> {
+        let opts = TextureOptions {
+            black_level: BlackLevel::None,
+            max_width: None,
+        };
+        Texture::from_luminance_with(width, height, data, source, &opts)
+    }
+
+    /// [`Texture::from_luminance`] with downsampling and black level.
+    pub fn from_luminance_with(
+        width: usize,
+        height: usize,
+        data: Vec<f32>,
+        source: &Path,
+        opts: &TextureOptions,
+    ) -> Result<Texture> {
+        check_grid(width, height, data.len(), source)?;
+        if let Some(bad) = data.iter().position(|v| !v.is_finite()) {
+            return Err(Error::decode_at(
+                source,
+                format!("texel ({}, {})", bad % width, bad / width),
+                format!("value {} is not finite", data[bad]),
+            ));
+        }
+        let (mut width, mut height, mut data) = (width, height, data);
+        if let Some(max_w) = opts.max_width {
+            let target = max_w & !1;
+            if target < 2 {
+                return Err(Error::param(
+                    "max_width",
+                    format!("{max_w} leaves no 2:1 grid (need ≥ 2)"),
+                ));
+            }
+            if target < width {
+                data = resample::resample_area(&data, width, height, target, target / 2);
+                (width, height) = (target, target / 2);
+            }
+        }
+        let black_level = match opts.black_level {
+            BlackLevel::None => 0.0,
+            BlackLevel::Fixed(b) if b.is_finite() => b,
+            BlackLevel::Fixed(b) => {
+                return Err(Error::param("black level", format!("{b} is not finite")));
+            }
+            BlackLevel::Auto => estimate_black_level(&data, BlackLevel::AUTO_PERCENTILE),
+        };
+        if black_level != 0.0 {
+            for v in &mut data {
+                *v = (*v - black_level).max(0.0);
+            }
+        }
+        let mut levels = vec![Level {
+            width,
+            height,
+            texels: data,
+        }];
+        while let Some(last) = levels.last().filter(|l| l.width > 1 || l.height > 1) {
+            let (w, h) = (last.width.div_ceil(2), last.height.div_ceil(2));
+            let texels = resample::resample_area(&last.texels, last.width, last.height, w, h);
+            levels.push(Level {
+                width: w,
+                height: h,
+                texels,
+            });
+        }
+        Ok(Texture {
+            levels,
+            source: source.to_path_buf(),
+            black_level,
+        })
+    }
+
+    /// Width of level 0 in texels.
+    pub fn width(&self) -> usize {
+        self.levels[0].width
+    }
+
+    /// Height of level 0 in texels (width / 2).
+    pub fn height(&self) -> usize {
+        self.levels[0].height
+    }
+
+    /// The file (or name) the texture came from.
+    pub fn source(&self) -> &Path {
+        &self.source
+    }
+
+    /// The floor that was subtracted at load, linear luminance (0 if none).
+    pub fn black_level(&self) -> f32 {
+        self.black_level
+    }
+
+    /// Number of mip levels (level 0 … 1×1).
+    pub fn level_count(&self) -> usize {
+        self.levels.len()
+    }
+
+    /// Level `k` as (width, height, row-major texels from the North Pole).
+    pub fn level(&self, k: usize) -> Option<(usize, usize, &[f32])> {
+        self.levels
+            .get(k)
+            .map(|l| (l.width, l.height, l.texels.as_slice()))
+    }
+
+    /// Angular size of a level-0 texel, radians: π/H of latitude, the same
+    /// 2π/W of longitude (cos φ times that on the ground east–west).
+    pub fn texel_rad(&self) -> f64 {
+        PI / self.height() as f64
+    }
+
+    /// Filtered luminance at (`lat_rad`, `lon_rad`) for an output pixel that
+    /// covers `footprint_rad` on the globe (great-circle angle, the side of
+    /// a square footprint).
+    ///
+    /// Trilinear, with anisotropy along longitude: on the texture the
+    /// footprint spans `footprint` north–south but `footprint / cos φ`
+    /// east–west. The mip level is chosen so that one texel ≈ the footprint
+    /// north–south (two nearest levels blended, each sampled bilinearly);
+    /// where the east–west extent is more than 1.5 texels wider, that many
+    /// taps (up to [`Texture::MAX_ANISOTROPY`]) are spread along the parallel
+    /// and averaged, so nothing aliases and nothing blurs north–south.
+    /// Beyond the maximum (within ~3.6° of a pole) the level gets coarser.
+    /// Longitude wraps at the antimeridian; latitude is clamped to ±90°
+    /// and rows clamp at the poles. A footprint at or below one texel (or
+    /// not positive) samples level 0. Non-finite coordinates give 0.
+    #[inline]
+    pub fn sample(&self, lat_rad: f64, lon_rad: f64, footprint_rad: f64) -> f32 {
+        if !(lat_rad.is_finite() && lon_rad.is_finite()) {
+            return 0.0;
+        }
+        let lat = lat_rad.clamp(-FRAC_PI_2, FRAC_PI_2);
+        let fp = if footprint_rad > 0.0 {
+            footprint_rad
+        } else {
+            0.0
+        };
+        // Extents in level-0 texels (a texel is π/H = 2π/W radians both ways).
+        let t0 = self.texel_rad();
+        let ns = fp / t0;
+        // cos φ underflows to ~6e-17 at the pole: the whole parallel.
+        let ew_rad = (fp / lat.cos().max(1e-300)).min(TAU);
+        let ew = ew_rad / t0;
+        let ratio = ew / ns.max(1.0);
+        let taps = if ratio > 1.5 {
+            (ratio - 0.5).ceil().min(Self::MAX_ANISOTROPY as f64) as usize
+        } else {
+            1
+        };
+        let lod = ns.max(ew / taps as f64).log2();
+        // Normalised coordinates: u east from the antimeridian (wrapped per
+        // tap below), v south from the North Pole.
+        let v = (FRAC_PI_2 - lat) / PI;
+        let u = (lon_rad + PI) / TAU;
+        if taps == 1 {
+            return self.trilinear(u - u.floor(), v, lod);
+        }
+        let step = ew_rad / (TAU * taps as f64);
+        let first = u - 0.5 * ew_rad / TAU + 0.5 * step;
+        let sum: f32 = (0..taps)
+            .map(|m| {
+                let um = first + m as f64 * step;
+                self.trilinear(um - um.floor(), v, lod)
+            })
+            .sum();
+        sum / taps as f32
+    }
+
+    /// Most taps [`Texture::sample`] spreads along a parallel.
+    pub const MAX_ANISOTROPY: usize = 16;
+
+    /// Blend of the two levels around `lod` (log2 of the wanted texel size in
+    /// level-0 texels; ≤ 0 is level 0) at normalised (u, v), see [`Level::bilinear`].
+    #[inline]
+    fn trilinear(&self, u: f64, v: f64, lod: f64) -> f32 {
+        let last = self.levels.len() - 1;
+        if !(lod > 0.0) {
+            return self.levels[0].bilinear(u, v);
+        }
+        if lod >= last as f64 {
+            return self.levels[last].bilinear(u, v);
+        }
+        let k = lod as usize;
+        let t = (lod - k as f64) as f32;
+        let a = self.levels[k].bilinear(u, v);
+        if t == 0.0 {
+            return a;
+        }
+        let b = self.levels[k + 1].bilinear(u, v);
+        a + t * (b - a)
+    }
+}
+
+/// A global grid must be non-empty, 2:1 and hold width × height values.
+fn check_grid(width: usize, height: usize, len: usize, source: &Path) -> Result<()> {
+    if width == 0 || height == 0 || width != 2 * height {
+        return Err(Error::decode(
+            source,
+            format!(
+                "a global equirectangular texture must be 2:1 (width = 2 × height), this one is {width}×{height}"
+            ),
+        ));
+    }
+    if width.checked_mul(height) != Some(len) {
+        return Err(Error::decode(
+            source,
+            format!("{width}×{height} texture with {len} values"),
+        ));
+    }
+    Ok(())
+}
+
+/// The `percentile`-th percentile (0–100) of the values, from a regular
+/// subsample of at most ~4 M values (deterministic), clamped at 0.
+fn estimate_black_level(data: &[f32], percentile: f64) -> f32 {
+    let stride = (data.len() / 4_000_000).max(1);
+    let mut v: Vec<f32> = data.iter().step_by(stride).copied().collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    let k = (((percentile / 100.0) * (v.len() - 1) as f64).round() as usize).min(v.len() - 1);
+    let (_, x, _) = v.select_nth_unstable_by(k, f32::total_cmp);
+    x.max(0.0)
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,163 @@
+//! Reading texture files into linear luminance.
+//!
+//! - JPEG / PNG through `image`: 8- and 16-bit channels are sRGB-encoded and
+//!   decoded with the exact EOTF (a lookup table per bit depth); colour is
+//!   reduced to Y; an alpha channel multiplies the light (transparent = dark).
+//! - OpenEXR through `exr`: the first layer's `Y` channel, or `R`, `G`, `B`
+//!   reduced to Y, or its only channel; values are already linear.
+
+use std::io::{Cursor, Read};
+use std::path::Path;
+
+use image::DynamicImage;
+use rayon::prelude::*;
+
+use super::srgb::{decode_lut, luminance};
+use crate::{Error, Result};
+
+/// Decoded images may take this much memory (16384×8192 RGBA16 is 1 GiB).
+const MAX_DECODE_BYTES: u64 = 4 << 30;
+
+/// (width, height, row-major linear luminance) of a texture file.
+pub(super) fn read_luminance(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
+    let mut magic = [0u8; 8];
+    let n = std::fs::File::open(path)
+        .and_then(|mut f| f.read(&mut magic))
+        .map_err(|e| Error::io(path, e))?;
+    let magic = &magic[..n];
+    if magic.starts_with(&[0x76, 0x2F, 0x31, 0x01]) {
+        read_exr(path)
+    } else if magic.starts_with(&[0xFF, 0xD8, 0xFF]) || magic.starts_with(b"\x89PNG") {
+        read_image(path)
+    } else {
+        Err(Error::decode(
+            path,
+            "not a JPEG, PNG or OpenEXR file (unknown first bytes)",
+        ))
+    }
+}
+
+fn map_image_err(path: &Path, e: image::ImageError) -> Error {
+    match e {
+        image::ImageError::IoError(io) => Error::io(path, io),
+        image::ImageError::Limits(l) => Error::Limits {
+            message: format!("{}: {l}", path.display()),
+        },
+        other => Error::decode(path, other.to_string()),
+    }
+}
+
+fn read_image(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let reader = || -> Result<image::ImageReader<Cursor<&[u8]>>> {
+        let mut r = image::ImageReader::new(Cursor::new(bytes.as_slice()))
+            .with_guessed_format()
+            .map_err(|e| Error::io(path, e))?;
+        let mut limits = image::Limits::default();
+        limits.max_alloc = Some(MAX_DECODE_BYTES);
+        r.limits(limits);
+        Ok(r)
+    };
+    // The size check first: a wrong file fails before a long decode.
+    let (w, h) = reader()?
+        .into_dimensions()
+        .map_err(|e| map_image_err(path, e))?;
+    let (w, h) = (w as usize, h as usize);
+    super::check_grid(w, h, w * h, path)?;
+    if reader()?.format() == Some(image::ImageFormat::Jpeg) {
+        // The JPEG decoder pads a truncated file with grey instead of failing.
+        crate::camera::exif::check_jpeg_structure(&bytes, path)?;
+    }
+    let img = reader()?.decode().map_err(|e| map_image_err(path, e))?;
+    let mut out = vec![0f32; w * h];
+    match img {
+        DynamicImage::ImageLuma8(b) => convert(&mut out, b.as_raw(), 1, &decode_lut(8)),
+        DynamicImage::ImageLumaA8(b) => convert(&mut out, b.as_raw(), 2, &decode_lut(8)),
+        DynamicImage::ImageRgb8(b) => convert(&mut out, b.as_raw(), 3, &decode_lut(8)),
+        DynamicImage::ImageRgba8(b) => convert(&mut out, b.as_raw(), 4, &decode_lut(8)),
+        DynamicImage::ImageLuma16(b) => convert(&mut out, b.as_raw(), 1, &decode_lut(16)),
+        DynamicImage::ImageLumaA16(b) => convert(&mut out, b.as_raw(), 2, &decode_lut(16)),
+        DynamicImage::ImageRgb16(b) => convert(&mut out, b.as_raw(), 3, &decode_lut(16)),
+        DynamicImage::ImageRgba16(b) => convert(&mut out, b.as_raw(), 4, &decode_lut(16)),
+        // Float images are linear already (not produced by the JPEG/PNG
+        // decoders, kept for completeness).
+        other => {
+            let rgba = other.into_rgba32f();
+            out.par_iter_mut()
+                .zip(rgba.as_raw().par_chunks(4))
+                .for_each(|(o, p)| {
+                    *o = luminance(p[0], p[1], p[2]) * p[3];
+                });
+        }
+    }
+    Ok((w, h, out))
+}
+
+/// One pixel of `channels` sRGB codes (grey, grey+alpha, RGB, RGBA) to linear Y.
+fn convert<T: Copy + Into<usize> + Sync>(out: &mut [f32], raw: &[T], channels: usize, lut: &[f32]) {
+    let max = (lut.len() - 1) as f32;
+    out.par_chunks_mut(4096)
+        .zip(raw.par_chunks(4096 * channels))
+        .for_each(|(o, px)| {
+            for (o, p) in o.iter_mut().zip(px.chunks_exact(channels)) {
+                let c = |k: usize| lut[p[k].into()];
+                // Alpha is linear coverage, not sRGB-encoded.
+                let a = |k: usize| {
+                    let code: usize = p[k].into();
+                    code as f32 / max
+                };
+                *o = match channels {
+                    1 => c(0),
+                    2 => c(0) * a(1),
+                    3 => luminance(c(0), c(1), c(2)),
+                    _ => luminance(c(0), c(1), c(2)) * a(3),
+                };
+            }
+        });
+}
+
+fn read_exr(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
+    let image = exr::prelude::read_first_flat_layer_from_file(path)
+        .map_err(|e| Error::decode(path, format!("OpenEXR: {e}")))?;
+    let layer = &image.layer_data;
+    let (w, h) = (layer.size.width(), layer.size.height());
+    super::check_grid(w, h, w * h, path)?;
+    let channels = &layer.channel_data.list;
+    let find = |name: &str| channels.iter().find(|c| c.name.to_string() == name);
+    let values = |c: &exr::image::AnyChannel<exr::image::FlatSamples>| -> Result<Vec<f32>> {
+        let v: Vec<f32> = c.sample_data.values_as_f32().collect();
+        if v.len() != w * h {
+            return Err(Error::decode_at(
+                path,
+                format!("channel {}", c.name),
+                format!(
+                    "{} samples for a {w}×{h} layer (subsampled channels are not supported)",
+                    v.len()
+                ),
+            ));
+        }
+        Ok(v)
+    };
+    let y = if let Some(y) = find("Y") {
+        values(y)?
+    } else if let (Some(r), Some(g), Some(b)) = (find("R"), find("G"), find("B")) {
+        let (r, g, b) = (values(r)?, values(g)?, values(b)?);
+        r.iter()
+            .zip(&g)
+            .zip(&b)
+            .map(|((&r, &g), &b)| luminance(r, g, b))
+            .collect()
+    } else if channels.len() == 1 {
+        values(&channels[0])?
+    } else {
+        let names: Vec<String> = channels.iter().map(|c| c.name.to_string()).collect();
+        return Err(Error::decode(
+            path,
+            format!(
+                "OpenEXR: no Y or R,G,B channel in the first layer (channels: {})",
+                names.join(", ")
+            ),
+        ));
+    };
+    Ok((w, h, y))
+}

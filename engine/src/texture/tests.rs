@@ -1,0 +1,465 @@
+use super::srgb::{decode_lut, luminance};
+use super::*;
+use crate::testing::{repo_data, shared_data};
+
+/// A small deterministic generator (xorshift64*), values in [0, 1).
+struct Rng(u64);
+impl Rng {
+    fn next_f64(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+fn random_texture(w: usize, h: usize, seed: u64) -> Texture {
+    let mut rng = Rng(seed);
+    let data = (0..w * h).map(|_| rng.next_f64() as f32).collect();
+    Texture::from_luminance(w, h, data, Path::new("random")).unwrap()
+}
+
+/// (lat, lon) in radians of the centre of texel (i, j) of a w×h grid.
+fn centre(w: usize, h: usize, i: usize, j: usize) -> (f64, f64) {
+    (
+        (90.0 - (j as f64 + 0.5) * 180.0 / h as f64).to_radians(),
+        (-180.0 + (i as f64 + 0.5) * 360.0 / w as f64).to_radians(),
+    )
+}
+
+fn texel(t: &Texture, i: usize, j: usize) -> f32 {
+    let (w, _, d) = t.level(0).unwrap();
+    d[j * w + i]
+}
+
+const TINY: f64 = 1e-9;
+
+#[test]
+fn grid_must_be_2_to_1() {
+    let e =
+        Texture::from_luminance(300, 100, vec![0.0; 30_000], Path::new("wide.exr")).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.contains("wide.exr") && msg.contains("300×100") && msg.contains("2:1"),
+        "{msg}"
+    );
+    assert!(Texture::from_luminance(0, 0, vec![], Path::new("empty")).is_err());
+    assert!(Texture::from_luminance(8, 4, vec![0.0; 31], Path::new("short")).is_err());
+    let mut nan = vec![0.0; 32];
+    nan[9] = f32::NAN;
+    let e = Texture::from_luminance(8, 4, nan, Path::new("nan.tif"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("nan.tif") && e.contains("texel (1, 1)"), "{e}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("crop.png");
+    image::RgbImage::new(30, 20).save(&p).unwrap();
+    let e = Texture::load(&p).unwrap_err();
+    assert!(matches!(e, Error::Decode { .. }), "{e:?}");
+    let msg = e.to_string();
+    assert!(msg.contains("crop.png") && msg.contains("30×20"), "{msg}");
+}
+
+#[test]
+fn unknown_or_missing_files_are_rejected() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("lights.jpg");
+    std::fs::write(&p, "not an image").unwrap();
+    let msg = Texture::load(&p).unwrap_err().to_string();
+    assert!(
+        msg.contains("lights.jpg") && msg.contains("not a JPEG, PNG or OpenEXR"),
+        "{msg}"
+    );
+    assert!(matches!(
+        Texture::load(&dir.path().join("absent.png")),
+        Err(Error::Io { .. })
+    ));
+    // Truncated files fail, naming the file (the JPEG decoder alone would
+    // pad the missing rows with grey).
+    let bytes = std::fs::read(repo_data("textures/BlackMarble_VIIRS_4096x2048.jpg")).unwrap();
+    let cut = dir.path().join("cut.jpg");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let e = Texture::load(&cut).unwrap_err().to_string();
+    assert!(e.contains("cut.jpg") && e.contains("truncated"), "{e}");
+    let png = dir.path().join("full.png");
+    image::RgbImage::from_fn(64, 32, |i, j| image::Rgb([(i * 4) as u8, (j * 8) as u8, 7]))
+        .save(&png)
+        .unwrap();
+    let bytes = std::fs::read(&png).unwrap();
+    let cut = dir.path().join("cut.png");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let e = Texture::load(&cut).unwrap_err().to_string();
+    assert!(e.contains("cut.png"), "{e}");
+}
+
+#[test]
+fn texel_centres_give_texel_values_and_midpoints_interpolate() {
+    let (w, h) = (64, 32);
+    let t = random_texture(w, h, 7);
+    for j in 0..h {
+        for i in 0..w {
+            let (lat, lon) = centre(w, h, i, j);
+            assert!(
+                (t.sample(lat, lon, TINY) - texel(&t, i, j)).abs() < 1e-6,
+                "({i}, {j})"
+            );
+        }
+    }
+    // Half-way between two centres in longitude and in latitude.
+    let (lat, lon) = centre(w, h, 10, 5);
+    let east = t.sample(lat, lon + (180.0 / w as f64).to_radians(), TINY);
+    assert!((east - 0.5 * (texel(&t, 10, 5) + texel(&t, 11, 5))).abs() < 1e-6);
+    let south = t.sample(lat - (90.0 / h as f64).to_radians(), lon, TINY);
+    assert!((south - 0.5 * (texel(&t, 10, 5) + texel(&t, 10, 6))).abs() < 1e-6);
+    assert_eq!(t.sample(f64::NAN, 0.0, TINY), 0.0);
+}
+
+#[test]
+fn longitude_wraps_continuously_at_the_dateline() {
+    let (w, h) = (128, 64);
+    let t = random_texture(w, h, 11);
+    let (eps, seam) = (0.001f64.to_radians(), PI);
+    for j in 0..h {
+        let (lat, _) = centre(w, h, 0, j);
+        // Exactly on the antimeridian both sides meet half-way between the
+        // last and the first column.
+        let mid = 0.5 * (texel(&t, w - 1, j) + texel(&t, 0, j));
+        assert!((t.sample(lat, seam, TINY) - mid).abs() < 1e-6);
+        assert!((t.sample(lat, -seam, TINY) - mid).abs() < 1e-6);
+        // 0.002° apart across the seam on a 2.8° grid: at most 0.002/2.8 of
+        // the texel contrast (≤ 1) apart, at every mip level.
+        for fp in [TINY, 4.0 * t.texel_rad(), 30.0 * t.texel_rad()] {
+            let (a, b) = (
+                t.sample(lat, seam - eps, fp),
+                t.sample(lat, -seam + eps, fp),
+            );
+            assert!((a - b).abs() < 1e-3, "row {j} fp {fp}: {a} vs {b}");
+            let c = t.sample(lat, seam - eps + 4.0 * TAU, fp);
+            assert!((a - c).abs() < 1e-4);
+        }
+    }
+}
+
+#[test]
+fn latitude_clamps_at_the_poles() {
+    let (w, h) = (32, 16);
+    let data: Vec<f32> = (0..w * h)
+        .map(|k| (k / w) as f32 + 0.01 * (k % w) as f32)
+        .collect();
+    let t = Texture::from_luminance(w, h, data, Path::new("rows")).unwrap();
+    let (_, lon) = centre(w, h, 3, 0);
+    // Above the first row's centre the first row's values (88.8° here).
+    assert!((t.sample(1.55, lon, TINY) - texel(&t, 3, 0)).abs() < 1e-6);
+    assert!((t.sample(-1.55, lon, TINY) - texel(&t, 3, h - 1)).abs() < 1e-6);
+    // Beyond ±90° is the pole itself.
+    for fp in [TINY, 0.1, 1.0] {
+        assert_eq!(
+            t.sample(FRAC_PI_2 + 0.2, lon, fp),
+            t.sample(FRAC_PI_2, lon, fp)
+        );
+        assert_eq!(t.sample(-3.0, lon, fp), t.sample(-FRAC_PI_2, lon, fp));
+    }
+    // Exactly at the pole any footprint spans the whole parallel: the mean
+    // of the polar rows (level 1, the coarser level the 16 taps allow here).
+    let (_, _, d) = t.level(0).unwrap();
+    let polar_mean = d[..2 * w].iter().sum::<f32>() / (2 * w) as f32;
+    assert!((t.sample(FRAC_PI_2, lon, TINY) - polar_mean).abs() < 1e-5);
+}
+
+#[test]
+fn high_latitudes_filter_east_west_without_blurring_north_south() {
+    let (w, h) = (256, 128);
+    let rows: Vec<f32> = (0..w * h).map(|k| ((k / w) % 2) as f32).collect();
+    let cols: Vec<f32> = (0..w * h).map(|k| ((k % w) % 2) as f32).collect();
+    let rows = Texture::from_luminance(w, h, rows, Path::new("rows")).unwrap();
+    let cols = Texture::from_luminance(w, h, cols, Path::new("cols")).unwrap();
+    // Just under one texel north–south: level 0, no blend with level 1.
+    let fp = 0.9 * rows.texel_rad();
+    let mut rng = Rng(23);
+    for j in [13, 14, 114] {
+        // Rows near ±70°: the footprint spans ~2.7 texels east–west.
+        let (lat, _) = centre(w, h, 0, j);
+        assert!(lat.cos() < 0.35, "{lat}");
+        let mut dev_sum = 0.0;
+        for _ in 0..200 {
+            let lon = (rng.next_f64() - 0.5) * TAU;
+            // North–south detail stays (a row centre gives its row's value)…
+            assert!((rows.sample(lat, lon, fp) - (j % 2) as f32).abs() < 1e-6);
+            // …while east–west detail finer than the footprint is averaged:
+            // a box of 2.7 texels leaves at most ±0.14 of this pattern, three
+            // bilinear taps at most ±0.25, one tap would range over 0…1.
+            let v = cols.sample(lat, lon, fp);
+            assert!((v - 0.5).abs() < 0.26, "row {j} lon {lon}: {v}");
+            dev_sum += (v - 0.5).abs();
+            assert!((cols.sample(lat, lon, 2.5 * fp) - 0.5).abs() < 1e-6);
+        }
+        assert!(
+            dev_sum / 200.0 < 0.12,
+            "row {j}: mean deviation {}",
+            dev_sum / 200.0
+        );
+    }
+}
+
+#[test]
+fn constant_texture_samples_to_the_constant_at_every_footprint() {
+    let t = Texture::from_luminance(256, 128, vec![0.37; 256 * 128], Path::new("c")).unwrap();
+    let mut rng = Rng(3);
+    for k in -8..=1 {
+        let fp = 10f64.powi(k);
+        for _ in 0..200 {
+            let lat = (rng.next_f64() - 0.5) * PI;
+            let lon = (rng.next_f64() - 0.5) * 4.0 * PI;
+            assert!(
+                (t.sample(lat, lon, fp) - 0.37).abs() < 1e-6,
+                "fp {fp} at {lat}, {lon}"
+            );
+        }
+    }
+}
+
+#[test]
+fn checkerboard_filters_to_its_mean_and_keeps_texels_when_magnified() {
+    let (w, h) = (256, 128);
+    let data: Vec<f32> = (0..w * h).map(|k| ((k % w + k / w) % 2) as f32).collect();
+    let t = Texture::from_luminance(w, h, data, Path::new("checker")).unwrap();
+    let mut rng = Rng(5);
+    // A footprint of two texels or more: level ≥ 1, where every texel is
+    // the 2×2 mean. No aliasing anywhere, at any latitude.
+    for texels in [2.0, 3.0, 10.0, 100.0] {
+        for _ in 0..500 {
+            let lat = (rng.next_f64() - 0.5) * PI;
+            let lon = (rng.next_f64() - 0.5) * TAU;
+            let v = t.sample(lat, lon, texels * t.texel_rad());
+            assert!(
+                (v - 0.5).abs() < 1e-6,
+                "{texels} texels at {lat}, {lon}: {v}"
+            );
+        }
+    }
+    // Half a level near the equator: between the bilinear level 0 and the mean.
+    for _ in 0..500 {
+        let lat = (rng.next_f64() - 0.5) * 0.6;
+        let lon = (rng.next_f64() - 0.5) * TAU;
+        let v = t.sample(lat, lon, 2f64.sqrt() * t.texel_rad());
+        assert!((0.25 - 1e-6..=0.75 + 1e-6).contains(&v), "{v}");
+    }
+    // Tiny footprint at texel centres: the texels themselves.
+    for (i, j) in [(0, 0), (1, 0), (17, 64), (255, 127), (128, 3)] {
+        let (lat, lon) = centre(w, h, i, j);
+        assert!((t.sample(lat, lon, TINY) - ((i + j) % 2) as f32).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn mip_levels_halve_and_preserve_the_mean() {
+    let t = random_texture(200, 100, 13);
+    let sizes: Vec<(usize, usize)> = (0..t.level_count())
+        .map(|k| {
+            let (w, h, _) = t.level(k).unwrap();
+            (w, h)
+        })
+        .collect();
+    assert_eq!(
+        sizes,
+        vec![
+            (200, 100),
+            (100, 50),
+            (50, 25),
+            (25, 13),
+            (13, 7),
+            (7, 4),
+            (4, 2),
+            (2, 1),
+            (1, 1)
+        ]
+    );
+    let mean = |k: usize| {
+        let (_, _, d) = t.level(k).unwrap();
+        d.iter().map(|&x| x as f64).sum::<f64>() / d.len() as f64
+    };
+    for k in 1..t.level_count() {
+        assert!(
+            (mean(k) - mean(0)).abs() < 1e-5,
+            "level {k}: {} vs {}",
+            mean(k),
+            mean(0)
+        );
+    }
+    // An exact halving is the 2×2 box.
+    let (w1, _, d1) = t.level(1).unwrap();
+    let box00 = 0.25 * (texel(&t, 0, 0) + texel(&t, 1, 0) + texel(&t, 0, 1) + texel(&t, 1, 1));
+    assert!((d1[0] - box00).abs() < 1e-6 && w1 == 100);
+}
+
+#[test]
+fn black_level_options() {
+    // 70 % ocean at 0.02, 20 % land at 0.05, 10 % lights at 0.5.
+    let (w, h) = (40, 20);
+    let data: Vec<f32> = (0..w * h)
+        .map(|k| match k % 10 {
+            0 => 0.5,
+            1 | 2 => 0.05,
+            _ => 0.02,
+        })
+        .collect();
+    let src = Path::new("floor");
+    let with = |b: BlackLevel| {
+        Texture::from_luminance_with(
+            w,
+            h,
+            data.clone(),
+            src,
+            &TextureOptions {
+                black_level: b,
+                max_width: None,
+            },
+        )
+    };
+    let auto = with(BlackLevel::Auto).unwrap();
+    assert!((auto.black_level() - 0.02).abs() < 1e-7);
+    assert_eq!((texel(&auto, 0, 0), texel(&auto, 3, 0)), (0.48, 0.0));
+    assert!((texel(&auto, 1, 0) - 0.03).abs() < 1e-7);
+    let fixed = with(BlackLevel::Fixed(0.1)).unwrap();
+    assert_eq!(
+        (
+            texel(&fixed, 0, 0),
+            texel(&fixed, 1, 0),
+            texel(&fixed, 3, 0)
+        ),
+        (0.4, 0.0, 0.0)
+    );
+    let none = with(BlackLevel::None).unwrap();
+    assert_eq!((none.black_level(), texel(&none, 3, 0)), (0.0, 0.02));
+    assert!(with(BlackLevel::Fixed(f32::NAN)).is_err());
+    // A product whose background is already 0 loses nothing.
+    let dark: Vec<f32> = (0..w * h)
+        .map(|k| if k % 10 == 0 { 0.5 } else { 0.0 })
+        .collect();
+    let t = Texture::from_luminance_with(w, h, dark, src, &TextureOptions::default()).unwrap();
+    assert_eq!((t.black_level(), texel(&t, 0, 0)), (0.0, 0.5));
+}
+
+#[test]
+fn max_width_downsamples_by_area() {
+    let mut rng = Rng(17);
+    let data: Vec<f32> = (0..64 * 32).map(|_| rng.next_f64() as f32).collect();
+    let mean = |d: &[f32]| d.iter().map(|&x| x as f64).sum::<f64>() / d.len() as f64;
+    let opts = |m| TextureOptions {
+        black_level: BlackLevel::None,
+        max_width: Some(m),
+    };
+    let t = Texture::from_luminance_with(64, 32, data.clone(), Path::new("d"), &opts(17)).unwrap();
+    assert_eq!((t.width(), t.height()), (16, 8));
+    assert!((mean(t.level(0).unwrap().2) - mean(&data)).abs() < 1e-6);
+    let (a, b) = (
+        data[0] + data[1] + data[2] + data[3],
+        data[64] + data[65] + data[66] + data[67],
+    );
+    let c = data[128..132].iter().sum::<f32>() + data[192..196].iter().sum::<f32>();
+    assert!((texel(&t, 0, 0) - (a + b + c) / 16.0).abs() < 1e-6);
+    let same =
+        Texture::from_luminance_with(64, 32, data.clone(), Path::new("d"), &opts(1000)).unwrap();
+    assert_eq!(same.width(), 64);
+    assert!(Texture::from_luminance_with(64, 32, data, Path::new("d"), &opts(1)).is_err());
+}
+
+#[test]
+fn png_and_exr_files_decode_to_linear_luminance() {
+    let dir = tempfile::tempdir().unwrap();
+    let none = TextureOptions {
+        black_level: BlackLevel::None,
+        max_width: None,
+    };
+    let lut = decode_lut(8);
+    let rgb = |i: u32, j: u32| [(i * 13) as u8, (j * 29) as u8, ((i + j) * 7) as u8];
+    let p = dir.path().join("rgb.png");
+    image::RgbImage::from_fn(16, 8, |i, j| image::Rgb(rgb(i, j)))
+        .save(&p)
+        .unwrap();
+    let t = Texture::load_with(&p, &none).unwrap();
+    for (i, j) in [(0, 0), (5, 3), (15, 7)] {
+        let c = rgb(i, j).map(|v| lut[v as usize]);
+        assert!((texel(&t, i as usize, j as usize) - luminance(c[0], c[1], c[2])).abs() < 1e-7);
+    }
+    // Alpha multiplies the light.
+    let p = dir.path().join("rgba.png");
+    image::RgbaImage::from_fn(16, 8, |i, _| {
+        image::Rgba([255, 255, 255, if i < 8 { 0 } else { 255 }])
+    })
+    .save(&p)
+    .unwrap();
+    let t = Texture::load_with(&p, &none).unwrap();
+    assert_eq!((texel(&t, 0, 0), texel(&t, 8, 0)), (0.0, 1.0));
+    // 16-bit grey.
+    let p = dir.path().join("grey16.png");
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(16, 8, |_, _| {
+        image::Luma([32768u16])
+    })
+    .save(&p)
+    .unwrap();
+    let t = Texture::load_with(&p, &none).unwrap();
+    assert!((texel(&t, 2, 2) as f64 - srgb::srgb_to_linear(32768.0 / 65535.0)).abs() < 1e-6);
+    // OpenEXR RGB: linear, no transfer function.
+    let p = dir.path().join("rgb.exr");
+    exr::prelude::write_rgb_file(&p, 16, 8, |x, y| (x as f32, y as f32, 2.0f32)).unwrap();
+    let t = Texture::load_with(&p, &none).unwrap();
+    assert!((texel(&t, 3, 5) - luminance(3.0, 5.0, 2.0)).abs() < 1e-5);
+    // OpenEXR with a single Y channel.
+    use exr::prelude::*;
+    let y: Vec<f32> = (0..16 * 8).map(|k| k as f32 * 0.5).collect();
+    let chans = AnyChannels::sort(vec![AnyChannel::new("Y", FlatSamples::F32(y))].into());
+    let layer = Layer::new(
+        (16, 8),
+        LayerAttributes::named("lights"),
+        Encoding::default(),
+        chans,
+    );
+    let p = dir.path().join("y.exr");
+    Image::from_layer(layer).write().to_file(&p).unwrap();
+    let t = Texture::load_with(&p, &none).unwrap();
+    assert_eq!(texel(&t, 3, 2), (2 * 16 + 3) as f32 * 0.5);
+}
+
+/// Paris (48.86 N, 2.35 E) against the open Atlantic (45 N, 30 W).
+fn check_paris_vs_atlantic(t: &Texture) {
+    let fp = t.texel_rad();
+    let paris = t.sample(48.86f64.to_radians(), 2.35f64.to_radians(), fp);
+    let atlantic = t.sample(45f64.to_radians(), (-30f64).to_radians(), fp);
+    // The ocean floor (≈ sRGB (5, 5, 15) = 0.00175) is gone; Paris is lit.
+    assert!(atlantic < 1e-4, "Atlantic {atlantic}");
+    assert!(paris > 0.3, "Paris {paris}");
+    assert!(
+        (t.black_level() - 0.001_75).abs() < 2e-4,
+        "black level {}",
+        t.black_level()
+    );
+}
+
+#[test]
+fn black_marble_fixture_paris_is_lit_and_the_ocean_is_black() {
+    let t = Texture::load(&repo_data("textures/BlackMarble_VIIRS_4096x2048.jpg")).unwrap();
+    assert_eq!((t.width(), t.height(), t.level_count()), (4096, 2048, 13));
+    check_paris_vs_atlantic(&t);
+}
+
+#[test]
+fn black_marble_shared_8192_paris_is_lit_and_the_ocean_is_black() {
+    let Some(p) = shared_data("textures/BlackMarble_VIIRS_gibs_platecarree_8192x4096.jpg") else {
+        return;
+    };
+    let t = Texture::load(&p).unwrap();
+    assert_eq!((t.width(), t.height()), (8192, 4096));
+    check_paris_vs_atlantic(&t);
+    let small = Texture::load_with(
+        &p,
+        &TextureOptions {
+            max_width: Some(2048),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!((small.width(), small.height()), (2048, 1024));
+    check_paris_vs_atlantic(&small);
+}
