@@ -17,10 +17,10 @@ pub mod error;
 pub mod io;
 pub mod orbit;
 pub mod raycast;
-pub mod render;
-pub mod texture;
+// pub mod render; (enabled once raycast and texture land)
 #[doc(hidden)]
 pub mod testing;
+pub mod texture;
 
 pub use error::{Error, Result};
 

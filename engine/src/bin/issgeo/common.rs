@@ -1,0 +1,130 @@
+//! Options shared by several sub-commands.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use chrono::{DateTime, Utc};
+use issgeo::camera::exif::TimeOffset;
+use issgeo::earth::EarthModel;
+
+/// The repository's bundled data folder (used for defaults when run from a checkout).
+pub fn bundled(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("data")
+        .join(rel)
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct OrbitArgs {
+    /// TLE / OMM files or folders (default: the bundled data/tle).
+    #[arg(long = "tle", num_args = 1..)]
+    pub tle: Vec<PathBuf>,
+    /// Largest allowed gap between the photo time and the TLE epoch, days.
+    #[arg(long, default_value_t = issgeo::orbit::DEFAULT_MAX_GAP_DAYS)]
+    pub max_gap_days: f64,
+    /// Accept any gap (it is still reported).
+    #[arg(long)]
+    pub allow_gap: bool,
+    /// Earth model: wgs84 (default) or sphere (the paper's R = 6371 km).
+    #[arg(long, default_value = "wgs84")]
+    pub earth: String,
+}
+
+impl OrbitArgs {
+    pub fn tle_paths(&self) -> Vec<PathBuf> {
+        if self.tle.is_empty() {
+            vec![bundled("tle")]
+        } else {
+            self.tle.clone()
+        }
+    }
+    pub fn max_gap(&self) -> chrono::Duration {
+        if self.allow_gap {
+            chrono::Duration::days(365_000)
+        } else {
+            chrono::Duration::milliseconds((self.max_gap_days * 86_400_000.0) as i64)
+        }
+    }
+    pub fn earth_model(&self) -> Result<EarthModel> {
+        match self.earth.to_ascii_lowercase().as_str() {
+            "wgs84" => Ok(EarthModel::Wgs84),
+            "sphere" => Ok(EarthModel::PAPER_SPHERE),
+            other => bail!("--earth: '{other}' is neither 'wgs84' nor 'sphere'"),
+        }
+    }
+}
+
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct OffsetArgs {
+    /// Clock offset added to the photo time, seconds.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub offset_s: f64,
+    /// Clock offset, minutes.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub offset_min: f64,
+    /// Clock offset, hours.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub offset_h: f64,
+}
+
+impl OffsetArgs {
+    pub fn offset(&self) -> TimeOffset {
+        TimeOffset {
+            seconds: self.offset_s,
+            minutes: self.offset_min,
+            hours: self.offset_h,
+        }
+    }
+}
+
+/// Parse "36x23.9" (millimetres) into metres.
+pub fn parse_sensor_mm(s: &str) -> Result<(f64, f64)> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .with_context(|| format!("--sensor '{s}': expected WIDTHxHEIGHT in mm"))?;
+    let w: f64 = w
+        .trim()
+        .parse()
+        .with_context(|| format!("--sensor '{s}': bad width"))?;
+    let h: f64 = h
+        .trim()
+        .parse()
+        .with_context(|| format!("--sensor '{s}': bad height"))?;
+    if !(w > 0.0 && h > 0.0) {
+        bail!("--sensor '{s}': sizes must be > 0");
+    }
+    Ok((w, h))
+}
+
+/// Parse "4256x2832" pixels.
+pub fn parse_size(s: &str) -> Result<(u32, u32)> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .with_context(|| format!("--size '{s}': expected WIDTHxHEIGHT"))?;
+    let w: u32 = w
+        .trim()
+        .parse()
+        .with_context(|| format!("--size '{s}': bad width"))?;
+    let h: u32 = h
+        .trim()
+        .parse()
+        .with_context(|| format!("--size '{s}': bad height"))?;
+    if w == 0 || h == 0 {
+        bail!("--size '{s}': sizes must be > 0");
+    }
+    Ok((w, h))
+}
+
+/// Parse an RFC 3339 / ISO 8601 UTC time ("2022-09-17T09:44:49.5Z"; a missing zone means UTC).
+pub fn parse_time(s: &str) -> Result<DateTime<Utc>> {
+    if let Ok(t) = DateTime::parse_from_rfc3339(s) {
+        return Ok(t.with_timezone(&Utc));
+    }
+    for fmt in ["%Y-%m-%dT%H:%M:%S%.f", "%Y-%m-%d %H:%M:%S%.f"] {
+        if let Ok(t) = chrono::NaiveDateTime::parse_from_str(s, fmt) {
+            return Ok(t.and_utc());
+        }
+    }
+    bail!("--time '{s}': expected an ISO 8601 time such as 2022-09-17T09:44:49Z")
+}

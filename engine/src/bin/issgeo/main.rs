@@ -1,0 +1,61 @@
+//! The `issgeo` command line.
+//!
+//! Degrees, kilometres and millimetres live here, at the edge; the library
+//! works in SI units and radians.
+
+mod common;
+mod demo;
+mod info;
+mod render;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "issgeo",
+    version,
+    about = "Georeference nighttime photographs taken from the ISS"
+)]
+struct Cli {
+    /// Worker threads (default: all cores).
+    #[arg(long, global = true)]
+    jobs: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the pipeline on the sample bundled in data/ and say where the outputs are.
+    Demo(demo::DemoArgs),
+    /// Photo metadata, intrinsics, matched TLE and the ISS sub-point.
+    Info(info::InfoArgs),
+    /// Render the synthetic night view for a photo (or an explicit time and
+    /// camera) and write the per-pixel lat/lon GeoTIFF.
+    Render(render::RenderArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    if let Some(n) = cli.jobs {
+        if let Err(e) = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+        {
+            eprintln!("issgeo: cannot set {n} threads: {e}");
+            return std::process::ExitCode::from(2);
+        }
+    }
+    let result = match cli.command {
+        Command::Demo(a) => demo::run(a),
+        Command::Info(a) => info::run(a),
+        Command::Render(a) => render::run(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("issgeo: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
