@@ -1,1 +1,91 @@
+//! Shared helpers of the integration tests (`tests/*.rs`).
+//!
+//! The integration tests run the real `issgeo` binary and real C programs,
+//! so they first build those artefacts with the same cargo and profile as
+//! the test itself (a no-op when they are up to date).
 
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// `target/<profile>` of the running test executable.
+pub fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test>-<hash>
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>")
+        .to_path_buf()
+}
+
+fn cargo_build(args: &[&str]) {
+    let profile = profile_dir();
+    let target_dir = profile.parent().expect("target dir").to_path_buf();
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(repo_root())
+        .arg("build")
+        .args(args)
+        .env("CARGO_TARGET_DIR", &target_dir);
+    if profile.file_name().is_some_and(|n| n == "release") {
+        cmd.arg("--release");
+    }
+    let status = cmd.status().expect("running cargo build");
+    assert!(status.success(), "cargo build {args:?} failed");
+}
+
+/// Path of the `issgeo` binary, built on first use.
+pub fn issgeo_bin() -> &'static Path {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        cargo_build(&["-p", "issgeo", "--bin", "issgeo"]);
+        profile_dir().join("issgeo")
+    })
+}
+
+/// Folder holding `libissgeo.so` and `libissgeo.a`, built on first use.
+pub fn ffi_lib_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        cargo_build(&["-p", "issgeo-ffi"]);
+        profile_dir()
+    })
+}
+
+/// Output of a command: status, stdout, stderr as text.
+pub struct Output {
+    pub success: bool,
+    pub code: Option<i32>,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+/// Run the `issgeo` binary with `args` in `cwd`.
+pub fn run_issgeo(args: &[&str], cwd: &Path) -> Output {
+    let o = Command::new(issgeo_bin())
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("running issgeo");
+    Output {
+        success: o.status.success(),
+        code: o.status.code(),
+        stdout: String::from_utf8_lossy(&o.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&o.stderr).into_owned(),
+    }
+}
+
+/// A bundled fixture under `data/`.
+pub fn data(rel: &str) -> PathBuf {
+    repo_root().join("data").join(rel)
+}
+
+/// A file of the shared data set beside the repository (see `issgeo::testing`).
+pub fn shared_data(rel: &str) -> Option<PathBuf> {
+    issgeo::testing::shared_data(rel)
+}
