@@ -92,10 +92,16 @@ impl ElementSet {
                 ))
             })?;
         let km = 1000.0;
-        Ok((
-            DVec3::from_array(p.position) * km,
-            DVec3::from_array(p.velocity) * km,
-        ))
+        let pos = DVec3::from_array(p.position) * km;
+        let vel = DVec3::from_array(p.velocity) * km;
+        if !(pos.is_finite() && vel.is_finite()) {
+            return Err(Error::no_data(format!(
+                "SGP4 gives a non-finite state at {t} with the element set at {} (epoch {})",
+                self.origin(),
+                self.epoch
+            )));
+        }
+        Ok((pos, vel))
     }
 
     /// The full state at `t` from this set (no limit on the epoch gap).
@@ -155,6 +161,11 @@ fn check_elements(e: &sgp4::Elements) -> std::result::Result<(), String> {
             360.0,
         ),
         ("mean anomaly (deg)", e.mean_anomaly, 0.0, 360.0),
+        // Generous bounds: the ISS's worst post-burn BSTAR is -0.114; a
+        // larger magnitude is a corrupt field and makes SGP4 return NaN.
+        ("BSTAR (1/earth radii)", e.drag_term, -1.0, 1.0),
+        ("first derivative of mean motion (ṅ/2, rev/day²)", e.mean_motion_dot, -1.0, 1.0),
+        ("second derivative of mean motion (n̈/6, rev/day³)", e.mean_motion_ddot, -1.0, 1.0),
     ];
     for (name, v, lo, hi) in ranges {
         if !(lo..=hi).contains(&v) {

@@ -811,3 +811,65 @@ fn track_csv_round_trip_and_atomic_write() {
         .to_string();
     assert!(e.contains("track.csv.tmp"), "{e}");
 }
+
+// ---------------------------------------------------------------------------
+// Robustness: no input line makes the loader panic.
+// ---------------------------------------------------------------------------
+
+#[test]
+fn single_character_corruptions_are_errors_not_panics() {
+    let l1 = "1 25544U 98067A   17023.63312707 +.00004251 +00000-0 +71414-4 0  9995";
+    let l2 = "2 25544 051.6447 038.9362 0007650 112.0743 353.1241 15.54132975039278";
+    let mut accepted = 0;
+    let mut rejected = 0;
+    for which in 0..2 {
+        for col in 0..69 {
+            for ch in [b' ', b'.', b'-', b'+', b'x', b'0', b'9', b'A'] {
+                let mut lines = [l1.as_bytes().to_vec(), l2.as_bytes().to_vec()];
+                lines[which][col] = ch;
+                // Make the checksum right so the field checks and the crate are reached.
+                if col != 68 {
+                    lines[which][68] = b'0' + tle::checksum(&lines[which]) as u8;
+                }
+                let text = format!(
+                    "{}\n{}\n",
+                    String::from_utf8_lossy(&lines[0]),
+                    String::from_utf8_lossy(&lines[1])
+                );
+                match Ephemeris::from_tle_str(&text, Path::new("corrupt.tle")) {
+                    Ok(e) => {
+                        // Whatever was accepted must propagate to finite numbers or fail cleanly.
+                        if let Ok(s) = e.sets()[0].state_at(e.sets()[0].epoch) {
+                            assert!(s.pos_ecef_m.is_finite(), "{text} {s:?}");
+                        }
+                        accepted += 1;
+                    }
+                    Err(err) => {
+                        let m = err.to_string();
+                        assert!(m.contains("corrupt.tle") && m.contains("line "), "{m}");
+                        rejected += 1;
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        accepted > 100 && rejected > 300,
+        "{accepted} accepted, {rejected} rejected"
+    );
+}
+
+#[test]
+fn epoch_day_beyond_the_year_is_reported_with_the_line() {
+    // Day 366 of 2017 (not a leap year): passes the field checks, the
+    // sgp4 crate refuses the date.
+    let l1 = with_checksum("1 25544U 98067A   17366.10660880  .00001073  00000-0  23630-4 0  9997");
+    let l2 = "2 25544  51.6423 151.2131 0007045  39.8224 315.5565 15.53964187 35761";
+    let e = Ephemeris::from_tle_str(&format!("X\n{l1}\n{l2}\n"), Path::new("y.tle"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("y.tle") && e.contains("line 2") && e.contains("rejected"),
+        "{e}"
+    );
+}
