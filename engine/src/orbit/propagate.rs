@@ -164,8 +164,18 @@ fn check_elements(e: &sgp4::Elements) -> std::result::Result<(), String> {
         // Generous bounds: the ISS's worst post-burn BSTAR is -0.114; a
         // larger magnitude is a corrupt field and makes SGP4 return NaN.
         ("BSTAR (1/earth radii)", e.drag_term, -1.0, 1.0),
-        ("first derivative of mean motion (ṅ/2, rev/day²)", e.mean_motion_dot, -1.0, 1.0),
-        ("second derivative of mean motion (n̈/6, rev/day³)", e.mean_motion_ddot, -1.0, 1.0),
+        (
+            "first derivative of mean motion (ṅ/2, rev/day²)",
+            e.mean_motion_dot,
+            -1.0,
+            1.0,
+        ),
+        (
+            "second derivative of mean motion (n̈/6, rev/day³)",
+            e.mean_motion_ddot,
+            -1.0,
+            1.0,
+        ),
     ];
     for (name, v, lo, hi) in ranges {
         if !(lo..=hi).contains(&v) {
