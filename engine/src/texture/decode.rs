@@ -5,6 +5,12 @@
 //!   reduced to Y; an alpha channel multiplies the light (transparent = dark).
 //! - OpenEXR through `exr`: the first layer's `Y` channel, or `R`, `G`, `B`
 //!   reduced to Y, or its only channel; values are already linear.
+//! - GeoTIFF (and any other raster GDAL reads) through
+//!   [`crate::io::read_raster`]: it must be a global lon/lat grid (north-up
+//!   geotransform from (−180, 90), or from (0, 90) for 0…360° grids, which
+//!   are rotated to start at the antimeridian). One band is linear luminance
+//!   (e.g. VIIRS radiance) taken as it is; three or four bands are an 8-bit
+//!   sRGB colour product (+ alpha). Nodata and non-finite values become 0.
 
 use std::io::{Cursor, Read};
 use std::path::Path;
@@ -30,11 +36,96 @@ pub(super) fn read_luminance(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
     } else if magic.starts_with(&[0xFF, 0xD8, 0xFF]) || magic.starts_with(b"\x89PNG") {
         read_image(path)
     } else {
-        Err(Error::decode(
-            path,
-            "not a JPEG, PNG or OpenEXR file (unknown first bytes)",
-        ))
+        // GeoTIFF, and whatever else GDAL recognises.
+        match crate::io::read_raster(path) {
+            Ok(r) => from_raster(path, r),
+            Err(Error::Gdal { message, .. }) => Err(Error::decode(
+                path,
+                format!("not a JPEG, PNG, OpenEXR or GDAL-readable raster (GDAL: {message})"),
+            )),
+            Err(e) => Err(e),
+        }
     }
+}
+
+/// A GDAL raster as a global luminance grid (see the module documentation).
+fn from_raster(path: &Path, r: crate::io::Raster) -> Result<(usize, usize, Vec<f32>)> {
+    let (w, h) = (r.width, r.height);
+    super::check_grid(w, h, w * h, path)?;
+    let wkt = r.crs_wkt.trim_start();
+    if wkt.starts_with("PROJCS") || wkt.starts_with("PROJCRS") {
+        return Err(Error::decode(
+            path,
+            "the raster is in a projected CRS; a texture must be a lon/lat grid (EPSG:4326)",
+        ));
+    }
+    let gt = r.geotransform;
+    let (dx, dy) = (360.0 / w as f64, 180.0 / h as f64);
+    let near = |a: f64, b: f64, tol: f64| (a - b).abs() <= tol;
+    let sizes_ok = near(gt[1], dx, 1e-6 * dx) && near(gt[5], -dy, 1e-6 * dy);
+    let north_up = gt[2] == 0.0 && gt[4] == 0.0 && near(gt[3], 90.0, 1e-3 * dy);
+    let from_antimeridian = near(gt[0], -180.0, 1e-3 * dx);
+    let from_greenwich = near(gt[0], 0.0, 1e-3 * dx);
+    if !(sizes_ok && north_up && (from_antimeridian || from_greenwich)) {
+        return Err(Error::decode(
+            path,
+            format!(
+                "not a global lon/lat grid: geotransform {gt:?}, a {w}×{h} texture needs \
+                 [-180 (or 0), {dx}, 0, 90, 0, -{dy}]"
+            ),
+        ));
+    }
+    let nodata = r.nodata.map(|n| n as f32);
+    let valid = |v: f32| v.is_finite() && Some(v) != nodata;
+    let mut y = match r.bands.len() {
+        1 => r.bands[0]
+            .iter()
+            .map(|&v| if valid(v) { v } else { 0.0 })
+            .collect::<Vec<f32>>(),
+        3 | 4 => {
+            let lut = decode_lut(8);
+            let code = |band: usize, k: usize| -> Result<f32> {
+                let v = r.bands[band][k];
+                if !(0.0..=255.0).contains(&v) {
+                    return Err(Error::decode_at(
+                        path,
+                        format!("band {}, pixel ({}, {})", band + 1, k % w, k / w),
+                        format!("value {v} outside 0…255: colour rasters must be 8-bit sRGB"),
+                    ));
+                }
+                Ok(v)
+            };
+            let mut y = Vec::with_capacity(w * h);
+            for k in 0..w * h {
+                if !valid(r.bands[0][k]) {
+                    y.push(0.0);
+                    continue;
+                }
+                let c = |b: usize| code(b, k).map(|v| lut[v.round() as usize]);
+                let mut l = luminance(c(0)?, c(1)?, c(2)?);
+                if r.bands.len() == 4 {
+                    l *= code(3, k)? / 255.0;
+                }
+                y.push(l);
+            }
+            y
+        }
+        n => {
+            return Err(Error::decode(
+                path,
+                format!(
+                    "{n} bands: a texture needs 1 (linear luminance) or 3–4 (8-bit sRGB + alpha)"
+                ),
+            ));
+        }
+    };
+    if from_greenwich && !from_antimeridian {
+        // Column 0 at 0°: rotate each row so that it starts at −180°.
+        for row in y.chunks_exact_mut(w) {
+            row.rotate_left(w / 2);
+        }
+    }
+    Ok((w, h, y))
 }
 
 fn map_image_err(path: &Path, e: image::ImageError) -> Error {

@@ -141,12 +141,15 @@ impl Texture {
 
     /// Load a texture: JPEG or PNG (8- or 16-bit sRGB, grey or colour; alpha
     /// multiplies the light), OpenEXR (first layer, a `Y` channel or
-    /// `R`,`G`,`B`, linear). The format is taken from the file's first bytes,
-    /// not its name.
+    /// `R`,`G`,`B`, linear), or GeoTIFF / any GDAL raster on a global lon/lat
+    /// grid (1 band = linear luminance, 3–4 bands = 8-bit sRGB + alpha;
+    /// nodata → 0). The format is taken from the file's first bytes, not its
+    /// name.
     ///
     /// # Errors
     /// [`Error::Io`], [`Error::Decode`] naming the file (unknown format,
-    /// corrupt data, a grid that is not 2:1), [`Error::Limits`].
+    /// corrupt or truncated data, a grid that is not 2:1 or not global),
+    /// [`Error::Gdal`], [`Error::Limits`].
     pub fn load_with(path: &Path, opts: &TextureOptions) -> Result<Texture> {
         let (width, height, data) = decode::read_luminance(path)?;
         Texture::from_luminance_with(width, height, data, path, opts)

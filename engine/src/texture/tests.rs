@@ -68,7 +68,8 @@ fn unknown_or_missing_files_are_rejected() {
     std::fs::write(&p, "not an image").unwrap();
     let msg = Texture::load(&p).unwrap_err().to_string();
     assert!(
-        msg.contains("lights.jpg") && msg.contains("not a JPEG, PNG or OpenEXR"),
+        msg.contains("lights.jpg")
+            && msg.contains("not a JPEG, PNG, OpenEXR or GDAL-readable raster"),
         "{msg}"
     );
     assert!(matches!(
@@ -462,4 +463,59 @@ fn black_marble_shared_8192_paris_is_lit_and_the_ocean_is_black() {
     .unwrap();
     assert_eq!((small.width(), small.height()), (2048, 1024));
     check_paris_vs_atlantic(&small);
+}
+
+#[test]
+fn geotiff_global_grids_load_and_others_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let none = TextureOptions {
+        black_level: BlackLevel::None,
+        max_width: None,
+    };
+    let (w, h) = (16usize, 8usize);
+    let gt = [-180.0, 360.0 / w as f64, 0.0, 90.0, 0.0, -180.0 / h as f64];
+    // One band of radiance with a NaN (nodata) texel.
+    let mut rad: Vec<f32> = (0..w * h).map(|k| k as f32 * 0.25).collect();
+    rad[5] = f32::NAN;
+    let p = dir.path().join("radiance.tif");
+    crate::io::write_geotiff_f32(&p, w, h, &[&rad], &["radiance"], Some(gt), Some(4326)).unwrap();
+    let t = Texture::load_with(&p, &none).unwrap();
+    assert_eq!((t.width(), t.height()), (w, h));
+    assert_eq!(
+        (texel(&t, 3, 2), texel(&t, 5, 0)),
+        ((2 * w + 3) as f32 * 0.25, 0.0)
+    );
+    // A 0…360° grid is rotated to start at the antimeridian.
+    let p = dir.path().join("greenwich.tif");
+    let gt0 = [0.0, gt[1], 0.0, 90.0, 0.0, gt[5]];
+    crate::io::write_geotiff_f32(&p, w, h, &[&rad], &[], Some(gt0), Some(4326)).unwrap();
+    let t = Texture::load_with(&p, &none).unwrap();
+    assert_eq!(texel(&t, w / 2 + 3, 2), (2 * w + 3) as f32 * 0.25);
+    // RGBA 8-bit: sRGB-decoded luminance times alpha.
+    let rgba: Vec<u8> = (0..w * h)
+        .flat_map(|k| [200, 100, 50, if k % 2 == 0 { 255 } else { 0 }])
+        .collect();
+    let p = dir.path().join("colour.tif");
+    crate::io::write_geotiff_rgba(&p, w, h, &rgba, Some(gt), Some(4326)).unwrap();
+    let t = Texture::load_with(&p, &none).unwrap();
+    let lut = decode_lut(8);
+    assert!((texel(&t, 0, 0) - luminance(lut[200], lut[100], lut[50])).abs() < 1e-6);
+    assert_eq!(texel(&t, 1, 0), 0.0);
+    // A regional crop is not a global texture.
+    let p = dir.path().join("crop.tif");
+    let crop = [0.0, 0.005, 0.0, 48.0, 0.0, -0.005];
+    crate::io::write_geotiff_f32(&p, w, h, &[&rad], &[], Some(crop), Some(4326)).unwrap();
+    let msg = Texture::load(&p).unwrap_err().to_string();
+    assert!(
+        msg.contains("crop.tif") && msg.contains("not a global lon/lat grid"),
+        "{msg}"
+    );
+    // Nor is a projected one (web mercator).
+    let p = dir.path().join("mercator.tif");
+    crate::io::write_geotiff_f32(&p, w, h, &[&rad], &[], Some(gt), Some(3857)).unwrap();
+    let msg = Texture::load(&p).unwrap_err().to_string();
+    assert!(
+        msg.contains("mercator.tif") && msg.contains("projected"),
+        "{msg}"
+    );
 }
