@@ -1,1 +1,3 @@
-//! (in progress)
+//! Input and output of files; the only module that touches GDAL.
+
+pub mod dem;
