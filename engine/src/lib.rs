@@ -18,9 +18,9 @@ pub mod io;
 pub mod orbit;
 pub mod raycast;
 pub mod render;
+pub mod texture;
 #[doc(hidden)]
 pub mod testing;
-pub mod texture;
 
 pub use error::{Error, Result};
 

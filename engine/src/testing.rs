@@ -31,10 +31,7 @@ pub fn shared_data(rel: &str) -> Option<PathBuf> {
         return Some(p);
     }
     if std::env::var("CI").map(|v| v == "true").unwrap_or(false) {
-        panic!(
-            "CI=true but the shared data file {} is missing",
-            p.display()
-        );
+        panic!("CI=true but the shared data file {} is missing", p.display());
     }
     eprintln!("notice: skipping, shared data not found: {}", p.display());
     None

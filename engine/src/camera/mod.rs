@@ -65,30 +65,18 @@ impl Intrinsics {
     /// Check that every field is physically meaningful.
     pub fn validate(&self) -> crate::Result<()> {
         if self.width_px == 0 || self.height_px == 0 {
-            return Err(crate::Error::param(
-                "image size",
-                "width and height must be > 0",
-            ));
+            return Err(crate::Error::param("image size", "width and height must be > 0"));
         }
         if !(self.focal_m.is_finite() && self.focal_m > 0.0) {
-            return Err(crate::Error::param(
-                "focal length",
-                format!("{} m is not > 0", self.focal_m),
-            ));
+            return Err(crate::Error::param("focal length", format!("{} m is not > 0", self.focal_m)));
         }
         if !(self.sensor_width_m.is_finite() && self.sensor_width_m > 0.0)
             || !(self.sensor_height_m.is_finite() && self.sensor_height_m > 0.0)
         {
-            return Err(crate::Error::param(
-                "sensor size",
-                "width and height must be > 0",
-            ));
+            return Err(crate::Error::param("sensor size", "width and height must be > 0"));
         }
         if !self.k1.is_finite() || self.k1.abs() > 1.0 {
-            return Err(crate::Error::param(
-                "k1",
-                format!("{} is outside [−1, 1]", self.k1),
-            ));
+            return Err(crate::Error::param("k1", format!("{} is outside [−1, 1]", self.k1)));
         }
         Ok(())
     }
@@ -240,18 +228,10 @@ mod tests {
     #[test]
     fn distortion_round_trip() {
         let k = Intrinsics { k1: -0.08, ..d3s() };
-        for &(px, py) in &[
-            (0.5, 0.5),
-            (100.0, 2000.0),
-            (4255.5, 2831.5),
-            (2128.0, 1416.0),
-        ] {
+        for &(px, py) in &[(0.5, 0.5), (100.0, 2000.0), (4255.5, 2831.5), (2128.0, 1416.0)] {
             let (x, y) = k.pixel_to_normalised(px, py);
             let (qx, qy) = k.normalised_to_pixel(x, y);
-            assert!(
-                (qx - px).abs() < 1e-9 && (qy - py).abs() < 1e-9,
-                "{px},{py} -> {qx},{qy}"
-            );
+            assert!((qx - px).abs() < 1e-9 && (qy - py).abs() < 1e-9, "{px},{py} -> {qx},{qy}");
         }
     }
 

@@ -51,12 +51,7 @@ pub struct Pointing {
 
 impl Pointing {
     /// From degrees (for the CLI and configuration files).
-    pub fn from_degrees(
-        yaw_deg: f64,
-        pitch_deg: f64,
-        roll_deg: f64,
-        mode: OrientationMode,
-    ) -> Self {
+    pub fn from_degrees(yaw_deg: f64, pitch_deg: f64, roll_deg: f64, mode: OrientationMode) -> Self {
         Pointing {
             yaw_rad: yaw_deg.to_radians(),
             pitch_rad: pitch_deg.to_radians(),
@@ -154,12 +149,7 @@ mod tests {
             for pitch in [0.0, 0.3, 1.2] {
                 for roll in [-0.5, 0.0, 0.2] {
                     for mode in [OrientationMode::North, OrientationMode::Forward] {
-                        assert_orthonormal(rot(Pointing {
-                            yaw_rad: yaw,
-                            pitch_rad: pitch,
-                            roll_rad: roll,
-                            mode,
-                        }));
+                        assert_orthonormal(rot(Pointing { yaw_rad: yaw, pitch_rad: pitch, roll_rad: roll, mode }));
                     }
                 }
             }
@@ -177,10 +167,7 @@ mod tests {
 
     #[test]
     fn north_mode_tilts_towards_north() {
-        let p = Pointing {
-            pitch_rad: 0.5,
-            ..Default::default()
-        };
+        let p = Pointing { pitch_rad: 0.5, ..Default::default() };
         let f = -rot(p).z_axis;
         let enu = Enu::at(LAT, LON);
         assert!((f.dot(-enu.up) - 0.5f64.cos()).abs() < 1e-12);
@@ -192,11 +179,7 @@ mod tests {
 
     #[test]
     fn forward_mode_tilts_towards_ground_track() {
-        let p = Pointing {
-            pitch_rad: 0.5,
-            mode: OrientationMode::Forward,
-            ..Default::default()
-        };
+        let p = Pointing { pitch_rad: 0.5, mode: OrientationMode::Forward, ..Default::default() };
         let f = -rot(p).z_axis;
         let enu = Enu::at(LAT, LON);
         let ne = (enu.north + enu.east).normalize();
@@ -205,11 +188,7 @@ mod tests {
 
     #[test]
     fn positive_yaw_turns_north_towards_west() {
-        let p = Pointing {
-            pitch_rad: 0.5,
-            yaw_rad: 0.3,
-            ..Default::default()
-        };
+        let p = Pointing { pitch_rad: 0.5, yaw_rad: 0.3, ..Default::default() };
         let f = -rot(p).z_axis;
         let enu = Enu::at(LAT, LON);
         assert!(f.dot(enu.east) < 0.0, "yaw sign: +yaw turns towards west");
@@ -220,15 +199,8 @@ mod tests {
 
     #[test]
     fn roll_keeps_view_axis_and_rotates_up_towards_right() {
-        let base = rot(Pointing {
-            pitch_rad: 0.4,
-            ..Default::default()
-        });
-        let rolled = rot(Pointing {
-            pitch_rad: 0.4,
-            roll_rad: 0.25,
-            ..Default::default()
-        });
+        let base = rot(Pointing { pitch_rad: 0.4, ..Default::default() });
+        let rolled = rot(Pointing { pitch_rad: 0.4, roll_rad: 0.25, ..Default::default() });
         assert!((base.z_axis - rolled.z_axis).length() < 1e-12);
         assert!((rolled.y_axis.dot(base.x_axis) - 0.25f64.sin()).abs() < 1e-12);
     }

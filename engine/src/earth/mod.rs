@@ -195,8 +195,7 @@ impl EarthModel {
 pub fn haversine_m(lat1_rad: f64, lon1_rad: f64, lat2_rad: f64, lon2_rad: f64) -> f64 {
     let dlat = lat2_rad - lat1_rad;
     let dlon = lon2_rad - lon1_rad;
-    let h =
-        (dlat * 0.5).sin().powi(2) + lat1_rad.cos() * lat2_rad.cos() * (dlon * 0.5).sin().powi(2);
+    let h = (dlat * 0.5).sin().powi(2) + lat1_rad.cos() * lat2_rad.cos() * (dlon * 0.5).sin().powi(2);
     2.0 * SPHERE_RADIUS_M * h.sqrt().min(1.0).asin()
 }
 
@@ -225,11 +224,7 @@ mod tests {
                     let p = EarthModel::Wgs84.to_ecef(g);
                     let back = EarthModel::Wgs84.to_geodetic(p);
                     let q = EarthModel::Wgs84.to_ecef(back);
-                    assert!(
-                        (p - q).length() < 1e-3,
-                        "{lat} {lon} {h}: {}",
-                        (p - q).length()
-                    );
+                    assert!((p - q).length() < 1e-3, "{lat} {lon} {h}: {}", (p - q).length());
                     assert!((back.height_m - h).abs() < 1e-3);
                 }
             }
