@@ -17,7 +17,7 @@ pub mod error;
 pub mod io;
 pub mod orbit;
 pub mod raycast;
-// pub mod render; (enabled once raycast and texture land)
+pub mod render;
 #[doc(hidden)]
 pub mod testing;
 pub mod texture;

@@ -7,6 +7,7 @@
 //! so a crash never leaves a half-written file under the final name.
 
 pub mod atomic;
+pub mod dem;
 pub mod raster;
 
 pub use atomic::{temp_path_for, write_atomic, write_bytes_atomic};
