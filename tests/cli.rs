@@ -12,21 +12,32 @@ fn info_json_has_the_documented_keys_and_agrees_with_python_sgp4() {
     let o = run_issgeo(&["info", &photo(), "--json"], dir.path());
     assert!(o.success, "{}", o.stderr);
     let v: serde_json::Value = serde_json::from_str(o.stdout.lines().next().unwrap()).unwrap();
-    for key in ["photo", "utc", "focal_mm", "width", "height", "sensor_mm", "tle_epoch", "subpoint_lat_deg", "subpoint_lon_deg", "alt_km"] {
+    for key in [
+        "photo",
+        "utc",
+        "focal_mm",
+        "width",
+        "height",
+        "sensor_mm",
+        "tle_epoch",
+        "subpoint_lat_deg",
+        "subpoint_lon_deg",
+        "alt_km",
+    ] {
         assert!(!v[key].is_null(), "key {key} missing in {v}");
     }
     assert_eq!(v["width"], 640);
     assert_eq!(v["focal_mm"], 24.0);
     assert_eq!(v["utc"], "2017-09-10T01:14:26.000Z");
-    // ../shared/data/iss/photo_tle_pairing.csv (python sgp4 2.x, WGS72, GMST only,
-    // same nearest TLE): 38.77 N, 6.59 E, 410.1 km. That table rounds to 0.01°
-    // and uses the geocentric... so allow 0.05° and 1 km.
+    // ../shared/data/iss/photo_tle_pairing.csv (python sgp4 2.x, WGS72, TEME to
+    // Earth-fixed by GMST only, same nearest TLE, WGS84 geodetic sub-point):
+    // 38.77 N, 6.59 E, 410.1 km, rounded to 0.01° and 0.1 km.
     let lat = v["subpoint_lat_deg"].as_f64().unwrap();
     let lon = v["subpoint_lon_deg"].as_f64().unwrap();
     let alt = v["alt_km"].as_f64().unwrap();
-    assert!((lon - 6.59).abs() < 0.05, "lon {lon}");
-    assert!((lat - 38.77).abs() < 0.25, "lat {lat}");
-    assert!((alt - 410.1).abs() < 2.0, "alt {alt}");
+    assert!((lon - 6.59).abs() <= 0.0051, "lon {lon}");
+    assert!((lat - 38.77).abs() <= 0.0051, "lat {lat}");
+    assert!((alt - 410.1).abs() <= 0.051, "alt {alt}");
 }
 
 #[test]
@@ -61,7 +72,10 @@ fn tle_with_bad_checksum_names_file_and_line() {
         "ISS (ZARYA)\n1 25544U 98067A   19343.69339541  .00001764  00000-0  38792-4 0  9991\n2 25544  51.6439 211.2001 0007417  17.6667  85.6398 15.50103472202488\n",
     )
     .unwrap();
-    let o = run_issgeo(&["info", &photo(), "--tle", tle.to_str().unwrap()], dir.path());
+    let o = run_issgeo(
+        &["info", &photo(), "--tle", tle.to_str().unwrap()],
+        dir.path(),
+    );
     assert!(!o.success);
     assert!(o.stderr.contains("bad.tle"), "{}", o.stderr);
     assert!(o.stderr.contains("line 3"), "{}", o.stderr);
@@ -72,20 +86,48 @@ fn tle_with_bad_checksum_names_file_and_line() {
 fn time_far_from_every_tle_is_refused_unless_allowed() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("r");
-    let args = ["render", "--time", "2030-01-01T00:00:00Z", "--focal", "28", "--size", "64x43", "--out", out.to_str().unwrap()];
+    let args = [
+        "render",
+        "--time",
+        "2030-01-01T00:00:00Z",
+        "--focal",
+        "28",
+        "--size",
+        "64x43",
+        "--out",
+        out.to_str().unwrap(),
+    ];
     let o = run_issgeo(&args, dir.path());
     assert!(!o.success);
     assert!(o.stderr.contains("2030-01-01"), "{}", o.stderr);
-    assert!(!out.exists() || std::fs::read_dir(&out).unwrap().count() == 0, "nothing written");
+    assert!(
+        !out.exists() || std::fs::read_dir(&out).unwrap().count() == 0,
+        "nothing written"
+    );
 }
 
 #[test]
 fn texture_that_is_not_2_to_1_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     let tex = dir.path().join("square.png");
-    image::GrayImage::from_pixel(64, 64, image::Luma([40])).save(&tex).unwrap();
+    image::GrayImage::from_pixel(64, 64, image::Luma([40]))
+        .save(&tex)
+        .unwrap();
     let out = dir.path().join("r");
-    let o = run_issgeo(&["render", "--photo", &photo(), "--pitch", "50", "--texture", tex.to_str().unwrap(), "--out", out.to_str().unwrap()], dir.path());
+    let o = run_issgeo(
+        &[
+            "render",
+            "--photo",
+            &photo(),
+            "--pitch",
+            "50",
+            "--texture",
+            tex.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        dir.path(),
+    );
     assert!(!o.success);
     assert!(o.stderr.contains("square.png"), "{}", o.stderr);
     assert!(o.stderr.contains("64"), "{}", o.stderr);
@@ -95,7 +137,18 @@ fn texture_that_is_not_2_to_1_is_a_clear_error() {
 fn render_writes_png_and_latlon_geotiff_readable_by_gdal() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("r");
-    let o = run_issgeo(&["render", "--photo", &photo(), "--pitch", "50", "--out", out.to_str().unwrap()], dir.path());
+    let o = run_issgeo(
+        &[
+            "render",
+            "--photo",
+            &photo(),
+            "--pitch",
+            "50",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        dir.path(),
+    );
     assert!(o.success, "{}", o.stderr);
     let png = image::open(out.join("ISS053-E-13244_sim.png")).unwrap();
     assert_eq!((png.width(), png.height()), (640, 426));

@@ -16,7 +16,7 @@ use rayon::prelude::*;
 
 use crate::camera::Camera;
 use crate::earth::EarthModel;
-use crate::raycast::{latlon_map, LatLonMap, Terrain};
+use crate::raycast::{LatLonMap, Terrain, latlon_map};
 use crate::texture::Texture;
 use crate::{Error, Result};
 
@@ -65,10 +65,30 @@ fn footprints(map: &LatLonMap) -> Vec<f32> {
                 let dlon = crate::earth::wrap_pi(lo2 - lo) * cl;
                 Some((la2 - la).hypot(dlon))
             };
-            let nx = if col + 1 < w { step(at(col + 1, row).0, at(col + 1, row).1) } else { None }
-                .or_else(|| if col > 0 { step(at(col - 1, row).0, at(col - 1, row).1) } else { None });
-            let ny = if row + 1 < h { step(at(col, row + 1).0, at(col, row + 1).1) } else { None }
-                .or_else(|| if row > 0 { step(at(col, row - 1).0, at(col, row - 1).1) } else { None });
+            let nx = if col + 1 < w {
+                step(at(col + 1, row).0, at(col + 1, row).1)
+            } else {
+                None
+            }
+            .or_else(|| {
+                if col > 0 {
+                    step(at(col - 1, row).0, at(col - 1, row).1)
+                } else {
+                    None
+                }
+            });
+            let ny = if row + 1 < h {
+                step(at(col, row + 1).0, at(col, row + 1).1)
+            } else {
+                None
+            }
+            .or_else(|| {
+                if row > 0 {
+                    step(at(col, row - 1).0, at(col, row - 1).1)
+                } else {
+                    None
+                }
+            });
             *o = nx.unwrap_or(0.0).max(ny.unwrap_or(0.0)) as f32;
         }
     });
@@ -85,22 +105,28 @@ pub fn render(
 ) -> Result<Render> {
     camera.intrinsics.validate()?;
     if !(opts.exposure.is_finite() && opts.exposure > 0.0) {
-        return Err(Error::param("exposure", format!("{} is not > 0", opts.exposure)));
+        return Err(Error::param(
+            "exposure",
+            format!("{} is not > 0", opts.exposure),
+        ));
     }
     let latlon = latlon_map(camera, earth, terrain);
     let fp = footprints(&latlon);
     let w = latlon.width as usize;
     let mut luminance = vec![0f32; latlon.lat_rad.len()];
-    luminance.par_chunks_mut(w).enumerate().for_each(|(row, line)| {
-        for (col, o) in line.iter_mut().enumerate() {
-            let i = row * w + col;
-            let la = latlon.lat_rad[i];
-            if la.is_nan() {
-                continue;
+    luminance
+        .par_chunks_mut(w)
+        .enumerate()
+        .for_each(|(row, line)| {
+            for (col, o) in line.iter_mut().enumerate() {
+                let i = row * w + col;
+                let la = latlon.lat_rad[i];
+                if la.is_nan() {
+                    continue;
+                }
+                *o = texture.sample(la, latlon.lon_rad[i], fp[i] as f64) * opts.exposure;
             }
-            *o = texture.sample(la, latlon.lon_rad[i], fp[i] as f64) * opts.exposure;
-        }
-    });
+        });
     Ok(Render {
         width: latlon.width,
         height: latlon.height,
@@ -123,13 +149,21 @@ pub fn srgb_encode(x: f32) -> f32 {
 impl Render {
     /// 8-bit sRGB grey image of the render.
     pub fn to_gray8(&self) -> image::GrayImage {
-        let data = self.luminance.par_iter().map(|&l| (srgb_encode(l) * 255.0 + 0.5) as u8).collect();
+        let data = self
+            .luminance
+            .par_iter()
+            .map(|&l| (srgb_encode(l) * 255.0 + 0.5) as u8)
+            .collect();
         image::GrayImage::from_raw(self.width, self.height, data).expect("buffer size matches")
     }
 
     /// 16-bit sRGB grey image of the render.
     pub fn to_gray16(&self) -> image::ImageBuffer<image::Luma<u16>, Vec<u16>> {
-        let data = self.luminance.par_iter().map(|&l| (srgb_encode(l) * 65535.0 + 0.5) as u16).collect();
+        let data = self
+            .luminance
+            .par_iter()
+            .map(|&l| (srgb_encode(l) * 65535.0 + 0.5) as u16)
+            .collect();
         image::ImageBuffer::from_raw(self.width, self.height, data).expect("buffer size matches")
     }
 
@@ -137,9 +171,18 @@ impl Render {
     pub fn write_png(&self, path: &Path, bits: u8) -> Result<()> {
         let enc = |tmp: &Path| -> Result<()> {
             let r = match bits {
-                8 => self.to_gray8().save_with_format(tmp, image::ImageFormat::Png),
-                16 => self.to_gray16().save_with_format(tmp, image::ImageFormat::Png),
-                other => return Err(Error::param("PNG bit depth", format!("{other} is neither 8 nor 16"))),
+                8 => self
+                    .to_gray8()
+                    .save_with_format(tmp, image::ImageFormat::Png),
+                16 => self
+                    .to_gray16()
+                    .save_with_format(tmp, image::ImageFormat::Png),
+                other => {
+                    return Err(Error::param(
+                        "PNG bit depth",
+                        format!("{other} is neither 8 nor 16"),
+                    ));
+                }
             };
             r.map_err(|e| Error::Io {
                 path: path.to_path_buf(),
@@ -153,8 +196,18 @@ impl Render {
     /// coordinates: band 1 = longitude, band 2 = latitude, degrees, NaN off-Earth
     /// (the X/Y geolocation arrays that `gdalwarp -geoloc` reads).
     pub fn write_latlon_geotiff(&self, path: &Path) -> Result<()> {
-        let lon: Vec<f64> = self.latlon.lon_rad.par_iter().map(|v| v.to_degrees()).collect();
-        let lat: Vec<f64> = self.latlon.lat_rad.par_iter().map(|v| v.to_degrees()).collect();
+        let lon: Vec<f64> = self
+            .latlon
+            .lon_rad
+            .par_iter()
+            .map(|v| v.to_degrees())
+            .collect();
+        let lat: Vec<f64> = self
+            .latlon
+            .lat_rad
+            .par_iter()
+            .map(|v| v.to_degrees())
+            .collect();
         crate::io::write_geotiff_f64(
             path,
             self.width as usize,

@@ -20,7 +20,7 @@ pub struct DemoArgs {
 
 /// The bundled sample: photo, and the pointing (yaw, pitch, roll in degrees,
 /// North mode) estimated by eye from the horizon and the coastlines.
-const SAMPLE: &[(&str, f64, f64, f64)] = &[("photos/ISS053-E-13244.JPG", 0.0, 50.0, 0.0)];
+const SAMPLE: &[(&str, f64, f64, f64)] = &[("photos/ISS053-E-13244.JPG", 0.0, 46.0, 8.0)];
 
 pub fn run(a: DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;

@@ -41,7 +41,14 @@ pub fn run(a: InfoArgs) -> Result<()> {
             }
             Err(e) => {
                 failures += 1;
-                eprintln!("issgeo: {}: {e:#}", photo.display());
+                // Most errors already name the file; add it only where they do not.
+                let msg = format!("{e:#}");
+                let name = photo.display().to_string();
+                if msg.contains(&name) {
+                    eprintln!("issgeo: {msg}");
+                } else {
+                    eprintln!("issgeo: {name}: {msg}");
+                }
             }
         }
     }
