@@ -1,24 +1,126 @@
-//! The C ABI seen from C: compile real C programs against include/issgeo.h and
-//! link them against the built libissgeo.so and libissgeo.a.
+//! The C ABI seen from C and C++: the generated header is fresh and compiles
+//! alone (C99 and C++17, twice included, all warnings as errors); real C
+//! programs are linked against libissgeo.so and libissgeo.a and run, the
+//! shared one under valgrind.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use issgeo_suite::{ffi_lib_dir, repo_root};
+use issgeo_suite::{data, ffi_lib_dir, profile_dir, repo_root};
 
-fn compile(src: &Path, out: &Path, link: &[&str]) {
-    let include = repo_root().join("include");
-    let status = Command::new("gcc")
-        .args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"])
+const STRICT: &[&str] = &["-Wall", "-Wextra", "-Werror", "-pedantic"];
+
+fn run_ok(cmd: &mut Command, what: &str) -> String {
+    let o = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("{what}: cannot start: {e}"));
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(
+        o.status.success(),
+        "{what} failed ({:?})\nstdout:\n{out}\nstderr:\n{err}",
+        o.status
+    );
+    out + &err
+}
+
+fn include_dir() -> PathBuf {
+    repo_root().join("include")
+}
+
+fn static_link_flags() -> Vec<String> {
+    // From `cargo rustc -p issgeo-ffi --release --crate-type staticlib -- --print native-static-libs`,
+    // plus GDAL (a system library of the engine) and the C++ runtime it needs.
+    [
+        "-lgdal",
+        "-lstdc++",
+        "-lgcc_s",
+        "-lutil",
+        "-lrt",
+        "-lpthread",
+        "-lm",
+        "-ldl",
+        "-lc",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
+fn compile_c(src: &Path, out: &Path, link: &[String]) {
+    let mut cmd = Command::new("gcc");
+    cmd.arg("-std=c99")
+        .args(STRICT)
+        .arg("-g")
         .arg("-I")
-        .arg(&include)
+        .arg(include_dir())
         .arg(src)
         .arg("-o")
         .arg(out)
-        .args(link)
-        .status()
-        .expect("running gcc");
-    assert!(status.success(), "gcc failed for {}", src.display());
+        .args(link);
+    run_ok(&mut cmd, &format!("gcc {}", src.display()));
+}
+
+fn shared_link(lib: &Path) -> Vec<String> {
+    vec![
+        format!("-L{}", lib.display()),
+        "-l:libissgeo.so".into(),
+        format!("-Wl,-rpath,{}", lib.display()),
+        "-lm".into(),
+    ]
+}
+
+#[test]
+fn header_is_what_cbindgen_generates() {
+    let target = profile_dir().parent().unwrap().join("gen-header");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(repo_root())
+        .args([
+            "run",
+            "--release",
+            "--quiet",
+            "--manifest-path",
+            "tools/gen-header/Cargo.toml",
+            "--target-dir",
+        ])
+        .arg(&target)
+        .args(["--", "--check"]);
+    run_ok(
+        &mut cmd,
+        "gen-header --check (regenerate with: cargo run --manifest-path tools/gen-header/Cargo.toml)",
+    );
+}
+
+#[test]
+fn header_compiles_alone_as_c99_and_cpp17() {
+    let dir = tempfile::tempdir().unwrap();
+    let tu = dir.path().join("tu.c");
+    std::fs::write(
+        &tu,
+        "#include \"issgeo.h\"\n#include \"issgeo.h\"\nint main(void) { return ISSGEO_OK; }\n",
+    )
+    .unwrap();
+    let mut c = Command::new("gcc");
+    c.args(["-std=c99", "-fsyntax-only"])
+        .args(STRICT)
+        .arg("-I")
+        .arg(include_dir())
+        .arg(&tu);
+    run_ok(&mut c, "gcc -std=c99 on the header");
+    let tucpp = dir.path().join("tu.cpp");
+    std::fs::write(
+        &tucpp,
+        "#include \"issgeo.h\"\n#include \"issgeo.h\"\nint main() { return ISSGEO_OK; }\n",
+    )
+    .unwrap();
+    let mut cpp = Command::new("g++");
+    cpp.args(["-std=c++17", "-fsyntax-only"])
+        .args(STRICT)
+        .arg("-I")
+        .arg(include_dir())
+        .arg(&tucpp);
+    run_ok(&mut cpp, "g++ -std=c++17 on the header");
 }
 
 #[test]
@@ -26,46 +128,65 @@ fn version_from_shared_and_static_library() {
     let lib = ffi_lib_dir();
     let dir = tempfile::tempdir().unwrap();
     let src = repo_root().join("tests/c/version.c");
-
     let shared = dir.path().join("version_shared");
-    compile(
-        &src,
-        &shared,
-        &[
-            &format!("-L{}", lib.display()),
-            "-l:libissgeo.so",
-            &format!("-Wl,-rpath,{}", lib.display()),
-        ],
-    );
-    let o = Command::new(&shared).output().unwrap();
-    assert!(o.status.success());
-    assert_eq!(
-        String::from_utf8_lossy(&o.stdout).trim(),
-        env!("CARGO_PKG_VERSION")
-    );
-
+    compile_c(&src, &shared, &shared_link(lib));
+    let out = run_ok(&mut Command::new(&shared), "version (shared)");
+    assert_eq!(out.trim(), env!("CARGO_PKG_VERSION"));
     let stat = dir.path().join("version_static");
-    let a = lib.join("libissgeo.a");
-    compile(
-        &src,
-        &stat,
-        &[
-            a.to_str().unwrap(),
-            "-lgdal",
-            "-lstdc++",
-            "-lgcc_s",
-            "-lutil",
-            "-lrt",
-            "-lpthread",
-            "-lm",
-            "-ldl",
-            "-lc",
-        ],
+    let mut link = vec![lib.join("libissgeo.a").display().to_string()];
+    link.extend(static_link_flags());
+    compile_c(&src, &stat, &link);
+    let out = run_ok(&mut Command::new(&stat), "version (static)");
+    assert_eq!(out.trim(), env!("CARGO_PKG_VERSION"));
+}
+
+/// A small texture for the C program (valgrind makes big decodes slow).
+fn small_texture(dir: &Path) -> PathBuf {
+    let img = image::open(data("textures/BlackMarble_VIIRS_4096x2048.jpg")).unwrap();
+    let small = img.resize_exact(1024, 512, image::imageops::FilterType::Triangle);
+    let p = dir.join("night_1024x512.png");
+    small.save(&p).unwrap();
+    p
+}
+
+#[test]
+fn whole_api_from_c_shared_under_valgrind_and_static() {
+    let lib = ffi_lib_dir();
+    let dir = tempfile::tempdir().unwrap();
+    let tex = small_texture(dir.path());
+    let src = repo_root().join("tests/c/api_smoke.c");
+    let args = [
+        data("tle").display().to_string(),
+        data("photos/ISS053-E-13244.JPG").display().to_string(),
+        tex.display().to_string(),
+    ];
+
+    let stat = dir.path().join("api_static");
+    let mut link = vec![lib.join("libissgeo.a").display().to_string()];
+    link.extend(static_link_flags());
+    compile_c(&src, &stat, &link);
+    let out = run_ok(Command::new(&stat).args(&args), "api_smoke (static)");
+    assert!(out.contains("all C API checks passed"), "{out}");
+
+    let shared = dir.path().join("api_shared");
+    compile_c(&src, &shared, &shared_link(lib));
+    let out = run_ok(Command::new(&shared).args(&args), "api_smoke (shared)");
+    assert!(out.contains("all C API checks passed"), "{out}");
+
+    // Memory errors and definite leaks fail the run; thread pools that live
+    // until exit are "still reachable"/"possibly lost", not errors.
+    let out = run_ok(
+        Command::new("valgrind")
+            .args([
+                "--quiet",
+                "--error-exitcode=99",
+                "--leak-check=full",
+                "--errors-for-leak-kinds=definite",
+                "--show-leak-kinds=definite",
+            ])
+            .arg(&shared)
+            .args(&args),
+        "valgrind api_smoke (shared)",
     );
-    let o = Command::new(&stat).output().unwrap();
-    assert!(o.status.success());
-    assert_eq!(
-        String::from_utf8_lossy(&o.stdout).trim(),
-        env!("CARGO_PKG_VERSION")
-    );
+    assert!(out.contains("all C API checks passed"), "{out}");
 }

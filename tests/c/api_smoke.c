@@ -1,0 +1,152 @@
+/* Exercises the whole C API of libissgeo, error paths included.
+ * usage: api_smoke TLE_DIR PHOTO TEXTURE
+ * Exit status 0 when every check passes; prints the first failing check. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "issgeo.h"
+#include "issgeo.h" /* included twice on purpose: the include guard must hold */
+
+static int failures = 0;
+#define CHECK(cond, ...)                                   \
+    do {                                                   \
+        if (!(cond)) {                                     \
+            fprintf(stderr, "FAIL %s:%d: ", __FILE__, __LINE__); \
+            fprintf(stderr, __VA_ARGS__);                  \
+            fprintf(stderr, " [last error: %s]\n", issgeo_last_error_message()); \
+            failures++;                                    \
+        }                                                  \
+    } while (0)
+
+int main(int argc, char **argv) {
+    if (argc != 4) {
+        fprintf(stderr, "usage: %s TLE_DIR PHOTO TEXTURE\n", argv[0]);
+        return 2;
+    }
+    const char *tle_dir = argv[1], *photo = argv[2], *texture_path = argv[3];
+
+    CHECK(strlen(issgeo_version()) > 0, "version");
+    CHECK(strcmp(issgeo_status_string(ISSGEO_OK), "ISSGEO_OK") == 0, "status string");
+    CHECK(strcmp(issgeo_status_string(ISSGEO_ERR_PANIC), "ISSGEO_ERR_PANIC") == 0, "status string");
+    CHECK(strcmp(issgeo_status_string(-7), "unknown status") == 0, "unknown status");
+
+    /* Ephemeris: NULL pointers, bad paths, bad UTF-8, then the real thing. */
+    IssgeoEphemeris *eph = (IssgeoEphemeris *)0x1; /* must stay untouched on failure */
+    CHECK(issgeo_ephemeris_load(NULL, 1, &eph) == ISSGEO_ERR_NULL_POINTER, "NULL paths");
+    CHECK(eph == (IssgeoEphemeris *)0x1, "out untouched");
+    const char *missing[] = {"/nonexistent/issgeo/tle"};
+    CHECK(issgeo_ephemeris_load(missing, 1, &eph) == ISSGEO_ERR_IO, "missing path");
+    CHECK(strstr(issgeo_last_error_message(), "/nonexistent/issgeo/tle") != NULL, "message names the path");
+    CHECK(eph == (IssgeoEphemeris *)0x1, "out untouched");
+    const char *bad_utf8[] = {"/tmp/\xff\xfe.tle"};
+    CHECK(issgeo_ephemeris_load(bad_utf8, 1, &eph) == ISSGEO_ERR_UTF8, "bad UTF-8");
+    const char *null_entry[] = {NULL};
+    CHECK(issgeo_ephemeris_load(null_entry, 1, &eph) == ISSGEO_ERR_NULL_POINTER, "NULL entry");
+    CHECK(issgeo_ephemeris_load(missing, 0, &eph) == ISSGEO_ERR_INVALID_ARGUMENT, "zero count");
+    const char *paths[] = {tle_dir};
+    CHECK(issgeo_ephemeris_load(paths, 1, &eph) == ISSGEO_OK, "load TLEs");
+    size_t count = 0;
+    CHECK(issgeo_ephemeris_count(eph, &count) == ISSGEO_OK && count > 0, "count %zu", count);
+    CHECK(issgeo_ephemeris_count(NULL, &count) == ISSGEO_ERR_NULL_POINTER, "NULL eph");
+
+    /* Photo intrinsics. */
+    IssgeoIntrinsics k;
+    double t = 0;
+    CHECK(issgeo_photo_intrinsics(NULL, NULL, &k, &t) == ISSGEO_ERR_NULL_POINTER, "NULL photo");
+    CHECK(issgeo_photo_intrinsics("/nonexistent.jpg", NULL, &k, &t) == ISSGEO_ERR_IO, "missing photo");
+    CHECK(issgeo_photo_intrinsics(tle_dir, NULL, &k, &t) != ISSGEO_OK, "a folder is not a photo");
+    CHECK(issgeo_photo_intrinsics(photo, NULL, &k, &t) == ISSGEO_OK, "photo intrinsics");
+    CHECK(k.width_px == 640 && k.height_px == 426, "size %ux%u", k.width_px, k.height_px);
+    CHECK(fabs(k.focal_mm - 24.0) < 1e-9, "focal %f", k.focal_mm);
+    CHECK(fabs(t - 1505006066.0) < 1e-3, "time %f", t); /* 2017-09-10T01:14:26Z */
+
+    /* State at the photo time; a time years away is refused. */
+    IssgeoIssState s;
+    memset(&s, 0, sizeof s);
+    CHECK(issgeo_ephemeris_state(eph, t + 3.0e8, 3.0, ISSGEO_EARTH_WGS84, &s) == ISSGEO_ERR_NO_DATA, "far time");
+    CHECK(s.altitude_m == 0.0, "out untouched");
+    CHECK(issgeo_ephemeris_state(eph, t, 3.0, 7, &s) == ISSGEO_ERR_INVALID_ARGUMENT, "bad earth model");
+    CHECK(issgeo_ephemeris_state(eph, NAN, 3.0, ISSGEO_EARTH_WGS84, &s) == ISSGEO_ERR_INVALID_ARGUMENT, "NaN time");
+    CHECK(issgeo_ephemeris_state(eph, t, 3.0, ISSGEO_EARTH_WGS84, &s) == ISSGEO_OK, "state");
+    CHECK(fabs(s.subpoint_lat_deg - 38.77) < 0.01 && fabs(s.subpoint_lon_deg - 6.59) < 0.01,
+          "sub-point %f %f", s.subpoint_lat_deg, s.subpoint_lon_deg);
+    CHECK(s.altitude_m > 400e3 && s.altitude_m < 420e3, "altitude %f", s.altitude_m);
+
+    /* Camera. */
+    IssgeoPointing p = {0.0, 46.0, 8.0, ISSGEO_MODE_NORTH};
+    IssgeoCamera *cam = NULL;
+    IssgeoPointing bad_mode = p;
+    bad_mode.mode = 9;
+    CHECK(issgeo_camera_new(&k, &s, &bad_mode, ISSGEO_EARTH_WGS84, &cam) == ISSGEO_ERR_INVALID_ARGUMENT, "bad mode");
+    IssgeoIntrinsics bad_k = k;
+    bad_k.focal_mm = -1;
+    CHECK(issgeo_camera_new(&bad_k, &s, &p, ISSGEO_EARTH_WGS84, &cam) == ISSGEO_ERR_INVALID_ARGUMENT, "bad focal");
+    CHECK(cam == NULL, "out untouched");
+    CHECK(issgeo_camera_new(&k, &s, &p, ISSGEO_EARTH_WGS84, &cam) == ISSGEO_OK, "camera");
+    uint32_t w = 0, h = 0;
+    CHECK(issgeo_camera_size(cam, &w, &h) == ISSGEO_OK && w == 640 && h == 426, "camera size");
+
+    /* Per-pixel lat/lon into strided buffers; a short buffer is refused. */
+    size_t stride = w + 3, len = stride * (h - 1) + w;
+    double *lat = malloc(len * sizeof *lat), *lon = malloc(len * sizeof *lon);
+    CHECK(issgeo_camera_latlon(cam, lat, lon, stride, len - 1) == ISSGEO_ERR_BUFFER_TOO_SMALL, "short buffer");
+    CHECK(issgeo_camera_latlon(cam, lat, lon, w - 1, len) == ISSGEO_ERR_INVALID_ARGUMENT, "short stride");
+    CHECK(issgeo_camera_latlon(cam, NULL, NULL, stride, len) == ISSGEO_ERR_NULL_POINTER, "both NULL");
+    CHECK(issgeo_camera_latlon(cam, lat, lon, stride, len) == ISSGEO_OK, "latlon");
+    size_t bottom = (size_t)(h - 1) * stride + w / 2;
+    CHECK(lat[bottom] > 38.8 && lat[bottom] < 42.0, "bottom centre lat %f", lat[bottom]);
+    CHECK(isnan(lat[5]) || lat[5] > lat[bottom], "top row is farther or off-Earth");
+
+    /* Pixel <-> ground round trip. */
+    double la = 0, lo = 0, px = 0, py = 0;
+    CHECK(issgeo_camera_pixel_to_ground(cam, 320.5, 300.25, &la, &lo) == ISSGEO_OK, "pixel to ground");
+    CHECK(issgeo_camera_ground_to_pixel(cam, la, lo, &px, &py) == ISSGEO_OK, "ground to pixel");
+    CHECK(fabs(px - 320.5) < 0.01 && fabs(py - 300.25) < 0.01, "round trip %f %f", px, py);
+    CHECK(issgeo_camera_pixel_to_ground(cam, 320.5, -5000.0, &la, &lo) == ISSGEO_ERR_NO_DATA, "ray into space");
+    CHECK(issgeo_camera_ground_to_pixel(cam, -38.0, -173.0, &px, &py) == ISSGEO_ERR_NO_DATA, "antipode hidden");
+    CHECK(issgeo_camera_ground_to_pixel(cam, 123.0, 0.0, &px, &py) == ISSGEO_ERR_INVALID_ARGUMENT, "lat > 90");
+
+    /* Texture and render; the same bytes with one thread. */
+    IssgeoTexture *tex = NULL;
+    CHECK(issgeo_texture_load("/nonexistent.png", &tex) != ISSGEO_OK && tex == NULL, "missing texture");
+    CHECK(issgeo_texture_load(texture_path, &tex) == ISSGEO_OK, "texture");
+    size_t rstride = w + 16, rlen = rstride * (h - 1) + w;
+    unsigned char *img = calloc(rlen, 1), *img1 = calloc(rlen, 1);
+    CHECK(issgeo_render_gray8(cam, tex, 1.0f, img, rstride, rlen - 1) == ISSGEO_ERR_BUFFER_TOO_SMALL, "short image");
+    CHECK(issgeo_render_gray8(cam, tex, 0.0f, img, rstride, rlen) == ISSGEO_ERR_INVALID_ARGUMENT, "zero exposure");
+    CHECK(issgeo_render_gray8(cam, tex, 1.0f, img, rstride, rlen) == ISSGEO_OK, "render");
+    size_t lit = 0;
+    for (uint32_t r = 0; r < h; r++)
+        for (uint32_t c = 0; c < w; c++)
+            lit += img[r * rstride + c] > 40;
+    CHECK(lit > 1000, "lit pixels %zu", lit);
+    CHECK(issgeo_set_thread_count(1) == ISSGEO_OK, "one thread");
+    CHECK(issgeo_render_gray8(cam, tex, 1.0f, img1, rstride, rlen) == ISSGEO_OK, "render, one thread");
+    CHECK(memcmp(img, img1, rlen) == 0, "same bytes at 1 thread");
+    CHECK(issgeo_set_thread_count(5000) == ISSGEO_ERR_INVALID_ARGUMENT, "absurd thread count");
+
+    /* No panic reaches C. */
+    CHECK(issgeo_debug_force_panic() == ISSGEO_ERR_PANIC, "panic status");
+    CHECK(strstr(issgeo_last_error_message(), "internal error") != NULL, "panic message");
+    CHECK(issgeo_ephemeris_count(eph, &count) == ISSGEO_OK && strlen(issgeo_last_error_message()) == 0,
+          "library usable after a panic; message cleared on success");
+
+    free(lat);
+    free(lon);
+    free(img);
+    free(img1);
+    issgeo_texture_free(tex);
+    issgeo_camera_free(cam);
+    issgeo_ephemeris_free(eph);
+    issgeo_texture_free(NULL);
+    issgeo_camera_free(NULL);
+    issgeo_ephemeris_free(NULL);
+
+    if (failures) {
+        fprintf(stderr, "%d check(s) failed\n", failures);
+        return 1;
+    }
+    printf("all C API checks passed\n");
+    return 0;
+}
