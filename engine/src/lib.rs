@@ -16,11 +16,12 @@ pub mod earth;
 pub mod error;
 pub mod io;
 pub mod orbit;
+pub mod orientation;
 pub mod raycast;
 pub mod render;
-pub mod texture;
 #[doc(hidden)]
 pub mod testing;
+pub mod texture;
 
 pub use error::{Error, Result};
 
