@@ -19,9 +19,9 @@ pub mod orbit;
 pub mod orientation;
 pub mod raycast;
 pub mod render;
+pub mod texture;
 #[doc(hidden)]
 pub mod testing;
-pub mod texture;
 
 pub use error::{Error, Result};
 
