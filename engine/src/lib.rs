@@ -20,6 +20,7 @@ pub mod orientation;
 pub mod raycast;
 pub mod render;
 pub mod texture;
+pub mod warp;
 #[doc(hidden)]
 pub mod testing;
 
