@@ -53,7 +53,7 @@ impl Default for MeshOptions {
     fn default() -> Self {
         MeshOptions {
             max_err_px: 0.125,
-            initial_step_px: 64.0,
+            initial_step_px: 128.0,
             min_edge_px: 1.0,
             max_vertices: 4_000_000,
             src_extent: None,
@@ -450,8 +450,8 @@ mod tests {
         .unwrap();
         assert_eq!(mesh.stats.passes, 0);
         assert!(mesh.stats.max_test_err_px < 1e-9);
-        // Lattice of 64 px → ⌈300/64⌉+1 by ⌈200/64⌉+1 vertices.
-        assert_eq!(mesh.stats.vertices, 6 * 5);
+        // Lattice of 128 px → ⌈300/128⌉+1 by ⌈200/128⌉+1 vertices.
+        assert_eq!(mesh.stats.vertices, 4 * 3);
     }
 
     #[test]

@@ -151,16 +151,18 @@ where
         });
 }
 
-/// Integer neighbours and weights for bilinear sampling at `s` along an
-/// axis of `n` pixels: `(i0, i1, f)` with value `(1−f)·v[i0] + f·v[i1]`.
+/// Integer neighbours and weights for bilinear sampling at `s ∈ [0, n)`
+/// along an axis of `n` pixels: `(i0, i1, f)` with value
+/// `(1−f)·v[i0] + f·v[i1]`, the edge pixel repeated in the outer half pixel.
 #[inline]
 fn bilinear_axis(s: f64, n: usize) -> (usize, usize, f32) {
-    let u = s - 0.5;
-    let f = u.floor();
-    let i = f as isize;
+    // floor(s − 0.5) by truncation of the positive s + 0.5 (f64::floor is a
+    // libm call on the baseline x86-64 target).
+    let i = (s + 0.5) as isize - 1;
+    let f = (s - 0.5 - i as f64) as f32;
     let i0 = i.clamp(0, n as isize - 1) as usize;
     let i1 = (i + 1).clamp(0, n as isize - 1) as usize;
-    (i0, i1, (u - f) as f32)
+    (i0, i1, f)
 }
 
 #[inline]
@@ -192,17 +194,19 @@ fn resample_u8<const C: usize>(
             if inside(sx, sy, sw, sh) {
                 let (x0, x1, fx) = bilinear_axis(sx, sw);
                 let (y0, y1, fy) = bilinear_axis(sy, sh);
-                let (r0, r1) = (y0 * stride, y1 * stride);
-                let (c0, c1) = (x0 * C, x1 * C);
+                let (row0, row1) = (&src[y0 * stride..][..stride], &src[y1 * stride..][..stride]);
+                let (p00, p01) = (&row0[x0 * C..][..C], &row0[x1 * C..][..C]);
+                let (p10, p11) = (&row1[x0 * C..][..C], &row1[x1 * C..][..C]);
                 let w00 = (1.0 - fx) * (1.0 - fy);
                 let w01 = fx * (1.0 - fy);
                 let w10 = (1.0 - fx) * fy;
                 let w11 = fx * fy;
                 for c in 0..C {
-                    let v = w00 * f32::from(src[r0 + c0 + c])
-                        + w01 * f32::from(src[r0 + c1 + c])
-                        + w10 * f32::from(src[r1 + c0 + c])
-                        + w11 * f32::from(src[r1 + c1 + c]);
+                    let v = w00 * f32::from(p00[c])
+                        + w01 * f32::from(p01[c])
+                        + w10 * f32::from(p10[c])
+                        + w11 * f32::from(p11[c]);
+                    // v ∈ [0, 255]: round to nearest.
                     px[c] = (v + 0.5) as u8;
                 }
                 if C == 3 {

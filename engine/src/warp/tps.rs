@@ -42,9 +42,10 @@ pub struct Tps {
     src_scale: f64,
     dst_centre: [f64; 2],
     dst_scale: f64,
-    /// Control points in the normalised source frame, padded with zero-weight
-    /// copies of the origin to a multiple of [`LANES`].
-    nodes: Vec<Lanes>,
+    /// Control points in the normalised source frame (structure of arrays,
+    /// so that the kernel sum in [`Tps::eval`] vectorises), padded with
+    /// zero-weight copies of the origin to a multiple of [`LANES`].
+    nodes: Nodes,
     /// Affine part in the normalised frames: `[a₀, a₁, a₂]` per target axis.
     affine: [[f64; 3]; 2],
     /// Number of distinct control points (without padding).
@@ -52,19 +53,21 @@ pub struct Tps {
     lambda: f64,
 }
 
-/// Four control points at a time (structure of arrays), so that the kernel
-/// sum in [`Tps::eval`] is vectorised.
-#[derive(Clone, Copy, Debug, Default)]
-struct Lanes {
-    x: [f64; LANES],
-    y: [f64; LANES],
+#[derive(Clone, Debug, Default)]
+struct Nodes {
+    x: Vec<f64>,
+    y: Vec<f64>,
     /// Weights of the two target coordinates, each multiplied by ½ because
     /// the sum uses `d² ln d² = 2 φ`.
-    wx: [f64; LANES],
-    wy: [f64; LANES],
+    wx: Vec<f64>,
+    wy: Vec<f64>,
 }
 
+/// Accumulators of the kernel sums (the f64 sums are split over lanes by
+/// hand: the compiler may not reassociate a single sum).
 const LANES: usize = 4;
+/// Kernel values computed per block before they are summed.
+const EVAL_BLOCK: usize = 256;
 
 /// A fitted spline and what the fit did to the input.
 #[derive(Clone, Debug)]
@@ -131,13 +134,18 @@ impl Tps {
             .collect();
         check_not_collinear(&u)?;
         let (weights, affine) = solve(&u, &t, lambda)?;
-        let mut nodes = vec![Lanes::default(); n.div_ceil(LANES)];
+        let padded = n.div_ceil(LANES) * LANES;
+        let mut nodes = Nodes {
+            x: vec![0.0; padded],
+            y: vec![0.0; padded],
+            wx: vec![0.0; padded],
+            wy: vec![0.0; padded],
+        };
         for (i, (p, w)) in u.iter().zip(&weights).enumerate() {
-            let (c, l) = (i / LANES, i % LANES);
-            nodes[c].x[l] = p[0];
-            nodes[c].y[l] = p[1];
-            nodes[c].wx[l] = 0.5 * w[0];
-            nodes[c].wy[l] = 0.5 * w[1];
+            nodes.x[i] = p[0];
+            nodes.y[i] = p[1];
+            nodes.wx[i] = 0.5 * w[0];
+            nodes.wy[i] = 0.5 * w[1];
         }
         Ok(TpsFit {
             tps: Tps {
@@ -155,21 +163,35 @@ impl Tps {
     }
 
     /// The spline at `(x, y)` (source units), in target units.
-    #[inline]
     pub fn eval(&self, x: f64, y: f64) -> (f64, f64) {
         let u = (x - self.src_centre[0]) / self.src_scale;
         let v = (y - self.src_centre[1]) / self.src_scale;
         let mut sx = [0.0f64; LANES];
         let mut sy = [0.0f64; LANES];
-        for c in &self.nodes {
-            for l in 0..LANES {
-                let du = u - c.x[l];
-                let dv = v - c.y[l];
+        let mut k = [0.0f64; EVAL_BLOCK];
+        let nd = &self.nodes;
+        let mut start = 0;
+        while start < nd.x.len() {
+            let end = (start + EVAL_BLOCK).min(nd.x.len());
+            let k = &mut k[..end - start];
+            // Kernel values: a plain loop over slices, which vectorises.
+            for ((kv, &x), &y) in k.iter_mut().zip(&nd.x[start..end]).zip(&nd.y[start..end]) {
+                let (du, dv) = (u - x, v - y);
                 let d2 = du * du + dv * dv;
-                let k = d2 * ln_nonneg(d2);
-                sx[l] += c.wx[l] * k;
-                sy[l] += c.wy[l] * k;
+                *kv = d2 * ln_nonneg(d2);
             }
+            let (wx, wy) = (&nd.wx[start..end], &nd.wy[start..end]);
+            for ((k4, x4), y4) in k
+                .chunks_exact(LANES)
+                .zip(wx.chunks_exact(LANES))
+                .zip(wy.chunks_exact(LANES))
+            {
+                for l in 0..LANES {
+                    sx[l] += x4[l] * k4[l];
+                    sy[l] += y4[l] * k4[l];
+                }
+            }
+            start = end;
         }
         let [ax, ay] = self.affine;
         let fx = ax[0] + ax[1] * u + ax[2] * v + (sx[0] + sx[1]) + (sx[2] + sx[3]);
@@ -207,9 +229,21 @@ fn ln_nonneg(x: f64) -> f64 {
     let e = f64::from_bits(0x4330_0000_0000_0000 | eb) - (4_503_599_627_370_496.0 + BIAS as f64);
     let s = (m - 1.0) / (m + 1.0);
     let z = s * s;
-    let mut p = 1.0 / 19.0;
-    for k in (0..9).rev() {
-        p = p * z + 1.0 / (2 * k + 1) as f64;
+    // 1 + z/3 + z²/5 + … + z⁹/19 by Horner, coefficients folded at compile time.
+    const C: [f64; 10] = {
+        let mut c = [0.0; 10];
+        let mut k = 0;
+        while k < 10 {
+            c[k] = 1.0 / (2 * k + 1) as f64;
+            k += 1;
+        }
+        c
+    };
+    let mut p = C[9];
+    let mut k = 9;
+    while k > 0 {
+        k -= 1;
+        p = p * z + C[k];
     }
     e * std::f64::consts::LN_2 + 2.0 * s * p
 }
@@ -428,14 +462,20 @@ fn solve(u: &[[f64; 2]], t: &[[f64; 2]], lambda: f64) -> Result<(Vec<[f64; 2]>, 
         ));
     }
     // K + λI, then Qᵀ (K + λI) Q.
+    let xs: Vec<f64> = u.iter().map(|p| p[0]).collect();
+    let ys: Vec<f64> = u.iter().map(|p| p[1]).collect();
     let mut k = DMatrix::<f64>::zeros(n, n);
     k.as_mut_slice()
         .par_chunks_mut(n)
         .enumerate()
         .for_each(|(j, col)| {
-            for (i, c) in col.iter_mut().enumerate() {
-                *c = if i == j { lambda } else { kernel(u[i], u[j]) };
+            let (xj, yj) = (xs[j], ys[j]);
+            for ((c, &x), &y) in col.iter_mut().zip(&xs).zip(&ys) {
+                let (dx, dy) = (x - xj, y - yj);
+                let d2 = dx * dx + dy * dy;
+                *c = 0.5 * d2 * ln_nonneg(d2);
             }
+            col[j] = lambda;
         });
     for h in &refl {
         h.apply_two_sided(&mut k);
