@@ -347,14 +347,6 @@ fn check_not_collinear(u: &[[f64; 2]]) -> Result<()> {
     Ok(())
 }
 
-/// The TPS kernel φ(r) = r² ln r written with d = r²: ½ d ln d.
-#[inline]
-fn kernel(a: [f64; 2], b: [f64; 2]) -> f64 {
-    let (dx, dy) = (a[0] - b[0], a[1] - b[1]);
-    let d2 = dx * dx + dy * dy;
-    0.5 * d2 * ln_nonneg(d2)
-}
-
 /// A Householder reflection `H = I − τ v vᵀ` (v has zeros above its pivot).
 struct Reflector {
     v: Vec<f64>,
@@ -609,6 +601,13 @@ fn cholesky_in_place(a: &mut DMatrix<f64>) -> std::result::Result<(), usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The TPS kernel φ(r) = r² ln r written with d = r²: ½ d ln d.
+    fn kernel(a: [f64; 2], b: [f64; 2]) -> f64 {
+        let (dx, dy) = (a[0] - b[0], a[1] - b[1]);
+        let d2 = dx * dx + dy * dy;
+        0.5 * d2 * ln_nonneg(d2)
+    }
 
     /// splitmix64 values in [0, 1).
     fn uniform(n: usize, seed: u64) -> Vec<f64> {
