@@ -12,6 +12,10 @@
 //! Resampling: nearest (the pixel containing the position) or bilinear
 //! between the four nearest pixel centres, the image edge replicated for the
 //! half pixel along the border. 8-bit results are rounded to nearest.
+//! The bilinear kernel is always 2×2: unlike gdalwarp, which widens it to
+//! antialias where output pixels are larger than source pixels (scale
+//! < 0.95), so the two differ there by that extra blur (tested side by side
+//! at twice the photo's resolution, where both use the 2×2 kernel).
 
 use super::mesh::Mesh;
 use crate::{Error, Result};
@@ -242,7 +246,8 @@ pub struct WarpF32 {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct WarpStats {
     pub mesh: super::mesh::MeshStats,
-    /// Output pixels the source covers.
+    /// Output pixels the source covers (for RGBA: with non-zero alpha; for
+    /// f32: not NaN).
     pub valid_pixels: usize,
 }
 
