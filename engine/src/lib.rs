@@ -19,10 +19,10 @@ pub mod orbit;
 pub mod orientation;
 pub mod raycast;
 pub mod render;
-pub mod texture;
 pub mod warp;
 #[doc(hidden)]
 pub mod testing;
+pub mod texture;
 
 pub use error::{Error, Result};
 
