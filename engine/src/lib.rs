@@ -16,8 +16,10 @@ pub mod earth;
 pub mod error;
 pub mod io;
 pub mod orbit;
+pub mod orientation;
 pub mod raycast;
 pub mod render;
+pub mod warp;
 #[doc(hidden)]
 pub mod testing;
 pub mod texture;
