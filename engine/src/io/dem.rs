@@ -222,6 +222,7 @@ impl Window {
             f0.min(f1).ceil().max(0.0),
             f0.max(f1).floor().min(rows as f64 - 1.0),
         );
+        #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "NaN must fail the test")]
         if !(hi >= lo) {
             return None;
         }
@@ -246,6 +247,7 @@ impl Window {
             j_lo = j_lo.max(0.0);
             j_hi = j_hi.min(cols as f64 - 1.0);
         }
+        #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "NaN must fail the test")]
         if !(j_hi >= j_lo) {
             return None;
         }

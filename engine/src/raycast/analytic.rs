@@ -55,20 +55,45 @@ impl Quadric {
         (len - self.radius_m) * (len + self.radius_m)
     }
 
-    /// Both roots (t_near ≤ t_far) of |o' + t d'|² = r², or `None` when the
-    /// line misses (negative discriminant). `d` need not be unit length;
-    /// t is in units of |d|.
-    #[inline]
-    pub fn roots(&self, origin: DVec3, dir: DVec3) -> Option<(f64, f64)> {
-        let o = self.scale(origin);
-        let d = self.scale(dir);
-        solve_stable(d.length_squared(), o.dot(d), self.c_term(o))
-    }
-
     /// The smallest t > 0 where the ray enters or leaves the surface.
     #[inline]
     pub fn nearest_positive(&self, origin: DVec3, dir: DVec3) -> Option<f64> {
-        let (t0, t1) = self.roots(origin, dir)?;
+        QuadricFrom::new(*self, origin).nearest_positive(dir)
+    }
+}
+
+/// A quadric seen from a fixed origin (a camera): the terms of the
+/// quadratic that depend only on the origin, computed once for many rays.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct QuadricFrom {
+    quadric: Quadric,
+    /// The origin in scaled space.
+    origin_scaled: DVec3,
+    /// c = |o'|² − r².
+    c: f64,
+}
+
+impl QuadricFrom {
+    pub fn new(quadric: Quadric, origin: DVec3) -> Self {
+        let origin_scaled = quadric.scale(origin);
+        QuadricFrom {
+            quadric,
+            origin_scaled,
+            c: quadric.c_term(origin_scaled),
+        }
+    }
+
+    /// Both roots (t_near ≤ t_far) along `dir` (t in units of |dir|).
+    #[inline(always)]
+    pub fn roots(&self, dir: DVec3) -> Option<(f64, f64)> {
+        let d = self.quadric.scale(dir);
+        solve_stable(d.length_squared(), self.origin_scaled.dot(d), self.c)
+    }
+
+    /// The smallest t > 0 where the ray enters or leaves the surface.
+    #[inline(always)]
+    pub fn nearest_positive(&self, dir: DVec3) -> Option<f64> {
+        let (t0, t1) = self.roots(dir)?;
         if t0 > 0.0 {
             Some(t0)
         } else if t1 > 0.0 {
@@ -84,6 +109,7 @@ impl Quadric {
 #[inline(always)]
 pub(crate) fn solve_stable(a: f64, bh: f64, c: f64) -> Option<(f64, f64)> {
     let disc = bh * bh - a * c;
+    #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "NaN must fail the test")]
     if !(disc >= 0.0) || a <= 0.0 {
         return None;
     }

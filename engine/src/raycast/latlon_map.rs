@@ -14,7 +14,8 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use super::analytic::Quadric;
-use super::terrain::Terrain;
+use super::atan2::atan2;
+use super::terrain::{Terrain, Viewpoint};
 use crate::camera::Camera;
 use crate::earth::EarthModel;
 
@@ -117,84 +118,120 @@ pub fn latlon_map_into(
         .lat_rad
         .par_chunks_mut(band)
         .zip(out.lon_rad.par_chunks_mut(band));
+    let rays = PixelRays::new(camera);
     match terrain {
-        Some(t) => bands
-            .enumerate()
-            .for_each(|(b, (lat, lon))| terrain_band(camera, t, b * ROWS_PER_BAND, lat, lon)),
-        None => {
-            let fast = PinholeSetup::new(camera, earth);
-            bands.enumerate().for_each(|(b, (lat, lon))| match &fast {
-                Some(f) => f.band(earth, b * ROWS_PER_BAND, lat, lon),
-                None => generic_band(camera, earth, b * ROWS_PER_BAND, lat, lon),
-            })
+        Some(t) => {
+            let view = t.viewpoint(camera.position_ecef_m);
+            bands
+                .enumerate()
+                .for_each(|(b, (lat, lon))| terrain_band(&rays, &view, b * ROWS_PER_BAND, lat, lon))
         }
+        None => match (&rays, AnalyticSetup::new(camera, earth)) {
+            (PixelRays::Pinhole(p), Some(a)) => bands
+                .enumerate()
+                .for_each(|(b, (lat, lon))| a.band(p, b * ROWS_PER_BAND, lat, lon)),
+            _ => bands.enumerate().for_each(|(b, (lat, lon))| {
+                generic_band(camera, earth, b * ROWS_PER_BAND, lat, lon)
+            }),
+        },
     }
 }
 
-/// Frame constants of the fast analytic path.
-struct PinholeSetup {
-    width: usize,
-    /// Camera position, ECEF metres.
-    origin: DVec3,
-    /// Camera axes in ECEF (unscaled), for the hit point.
+/// How the ray of each pixel centre is generated.
+enum PixelRays<'a> {
+    /// k1 = 0: d = x_col·X + y_row·Y − Z, never normalised (|d| ≥ 1).
+    Pinhole(Pinhole),
+    /// Radial distortion: the camera's own (normalised) rays.
+    Camera(&'a Camera),
+}
+
+struct Pinhole {
+    /// x_col of every column (normalised image coordinate).
+    xs: Vec<f64>,
+    /// y of row 0 and the step per row (y decreases downwards).
+    y0: f64,
+    step: f64,
+    /// Camera axes in ECEF.
     axis_x: DVec3,
     axis_y: DVec3,
     axis_z: DVec3,
-    /// The same axes and origin in the scaled (spherical) space.
+}
+
+impl Pinhole {
+    /// y_row·Y − Z: the part of the ray shared by a row.
+    #[inline(always)]
+    fn row_base(&self, row: usize) -> (f64, DVec3) {
+        let y = self.y0 - row as f64 * self.step;
+        (y, y * self.axis_y - self.axis_z)
+    }
+}
+
+impl<'a> PixelRays<'a> {
+    fn new(camera: &'a Camera) -> Self {
+        let k = &camera.intrinsics;
+        let f = k.focal_px();
+        if k.k1 != 0.0 || !(f.is_finite() && f > 0.0) {
+            return PixelRays::Camera(camera);
+        }
+        let m = camera.rot_cam_to_ecef;
+        let x0 = 0.5 * k.width_px as f64;
+        PixelRays::Pinhole(Pinhole {
+            xs: (0..k.width_px).map(|c| (c as f64 + 0.5 - x0) / f).collect(),
+            y0: (0.5 * k.height_px as f64 - 0.5) / f,
+            step: 1.0 / f,
+            axis_x: m.x_axis,
+            axis_y: m.y_axis,
+            axis_z: m.z_axis,
+        })
+    }
+}
+
+/// Frame constants of the fast analytic path (camera outside the surface).
+struct AnalyticSetup {
+    /// Camera position, ECEF metres.
+    origin: DVec3,
+    /// Camera axes and origin in the scaled (spherical) space.
     sx: DVec3,
     sy: DVec3,
     sz: DVec3,
     so: DVec3,
     /// c = |o'|² − r² (> 0: the camera is outside).
     c: f64,
-    /// Normalised image coordinates: x = x0 + col·step, y = y0 − row·step.
-    x0: f64,
-    y0: f64,
-    step: f64,
+    /// z scale of the surface normal: a²/b² (1 on the sphere).
+    k_lat: f64,
 }
 
-impl PinholeSetup {
-    /// `None` when the fast path does not apply (distortion, or a camera on
-    /// or inside the surface).
-    fn new(camera: &Camera, earth: &EarthModel) -> Option<PinholeSetup> {
-        let k = &camera.intrinsics;
-        if k.k1 != 0.0 {
-            return None;
-        }
+impl AnalyticSetup {
+    /// `None` for a camera on or inside the surface.
+    fn new(camera: &Camera, earth: &EarthModel) -> Option<AnalyticSetup> {
         let q = Quadric::raised(earth, 0.0);
         let so = q.scale(camera.position_ecef_m);
         let c = q.c_term(so);
+        #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "NaN must fail the test")]
         if !(c > 0.0) {
             return None;
         }
-        let f = k.focal_px();
-        if !(f.is_finite() && f > 0.0) {
-            return None;
-        }
+        let (a, b) = earth.semi_axes_m();
         let m = camera.rot_cam_to_ecef;
-        Some(PinholeSetup {
-            width: k.width_px as usize,
+        Some(AnalyticSetup {
             origin: camera.position_ecef_m,
-            axis_x: m.x_axis,
-            axis_y: m.y_axis,
-            axis_z: m.z_axis,
             sx: q.scale(m.x_axis),
             sy: q.scale(m.y_axis),
             sz: q.scale(m.z_axis),
             so,
             c,
-            x0: (0.5 - 0.5 * k.width_px as f64) / f,
-            y0: (0.5 * k.height_px as f64 - 0.5) / f,
-            step: 1.0 / f,
+            k_lat: (a * a) / (b * b),
         })
     }
 
-    fn band(&self, earth: &EarthModel, row0: usize, lat: &mut [f64], lon: &mut [f64]) {
-        let w = self.width;
+    /// Rows `row0..` of the frame. The inner loop has no branch and no call
+    /// (the quadratic's coefficients are polynomials in x, the miss is a
+    /// select, `atan2` is ours), so it compiles to packed SIMD code.
+    fn band(&self, rays: &Pinhole, row0: usize, lat: &mut [f64], lon: &mut [f64]) {
+        let w = rays.xs.len();
+        let (o, c, k) = (self.origin, self.c, self.k_lat);
         for (r, (lat_row, lon_row)) in lat.chunks_mut(w).zip(lon.chunks_mut(w)).enumerate() {
-            let y = self.y0 - (row0 + r) as f64 * self.step;
-            // d(x) = base + x·X, in both spaces.
-            let base = y * self.axis_y - self.axis_z;
+            let (y, base) = rays.row_base(row0 + r);
             let sbase = y * self.sy - self.sz;
             // a(x) = |sbase|² + 2x sbase·sX + x²|sX|²;  bh(x) = so·sbase + x so·sX.
             let a0 = sbase.length_squared();
@@ -202,23 +239,23 @@ impl PinholeSetup {
             let a2 = self.sx.length_squared();
             let b0 = self.so.dot(sbase);
             let b1 = self.so.dot(self.sx);
-            for (col, (la, lo)) in lat_row.iter_mut().zip(lon_row.iter_mut()).enumerate() {
-                let x = self.x0 + col as f64 * self.step;
+            let ax = rays.axis_x;
+            for ((la, lo), &x) in lat_row.iter_mut().zip(lon_row.iter_mut()).zip(&rays.xs) {
                 let a = a0 + x * (a1 + x * a2);
                 let bh = b0 + x * b1;
-                let disc = bh * bh - a * self.c;
+                let disc = bh * bh - a * c;
                 // Camera outside (c > 0): the near root is c / q with
                 // q = −bh + √disc > 0, in front of the camera iff bh < 0.
-                if disc >= 0.0 && bh < 0.0 {
-                    let t = self.c / (disc.sqrt() - bh);
-                    let p = self.origin + t * (base + x * self.axis_x);
-                    let (phi, lam) = earth.surface_lat_lon(p);
-                    *la = phi;
-                    *lo = lam;
-                } else {
-                    *la = f64::NAN;
-                    *lo = f64::NAN;
-                }
+                let hit = (disc >= 0.0) & (bh < 0.0);
+                let t = c / (disc.max(0.0).sqrt() - bh);
+                let px = o.x + t * (base.x + x * ax.x);
+                let py = o.y + t * (base.y + x * ax.y);
+                let pz = o.z + t * (base.z + x * ax.z);
+                let rho = (px * px + py * py).sqrt();
+                let phi = atan2(pz * k, rho);
+                let lam = atan2(py, px);
+                *la = if hit { phi } else { f64::NAN };
+                *lo = if hit { lam } else { f64::NAN };
             }
         }
     }
@@ -244,16 +281,23 @@ fn generic_band(
 }
 
 /// Terrain path: square tiles of pixels for ray coherence.
-fn terrain_band(camera: &Camera, terrain: &Terrain, row0: usize, lat: &mut [f64], lon: &mut [f64]) {
-    let w = camera.intrinsics.width_px as usize;
+fn terrain_band(rays: &PixelRays, view: &Viewpoint, row0: usize, lat: &mut [f64], lon: &mut [f64]) {
+    let w = match rays {
+        PixelRays::Pinhole(p) => p.xs.len(),
+        PixelRays::Camera(c) => c.intrinsics.width_px as usize,
+    };
     let rows = lat.len() / w;
     for r_tile in (0..rows).step_by(TERRAIN_TILE_PX) {
         for c_tile in (0..w).step_by(TERRAIN_TILE_PX) {
             for r in r_tile..(r_tile + TERRAIN_TILE_PX).min(rows) {
+                let row = row0 + r;
                 for c in c_tile..(c_tile + TERRAIN_TILE_PX).min(w) {
-                    let d = camera.ray_dir_pixel_centre(c as u32, (row0 + r) as u32);
+                    let d = match rays {
+                        PixelRays::Pinhole(p) => p.row_base(row).1 + p.xs[c] * p.axis_x,
+                        PixelRays::Camera(cam) => cam.ray_dir_pixel_centre(c as u32, row as u32),
+                    };
                     let i = r * w + c;
-                    match terrain.first_hit(camera.position_ecef_m, d) {
+                    match view.first_hit(d) {
                         Some(hit) => {
                             (lat[i], lon[i]) = (hit.geodetic.lat_rad, hit.geodetic.lon_rad)
                         }

@@ -12,6 +12,7 @@
 //! elsewhere.
 
 pub mod analytic;
+pub mod atan2;
 pub mod inverse;
 pub mod latlon_map;
 pub mod terrain;
@@ -19,7 +20,7 @@ pub mod terrain;
 pub use analytic::{intersect, intersect_height};
 pub use inverse::{OCCLUSION_TOLERANCE_M, footprint_bounds, ground_to_pixel, pixel_to_ground};
 pub use latlon_map::{LatLonMap, latlon_map, latlon_map_into};
-pub use terrain::{DemGrid, LatLonBounds, Terrain, TerrainHit};
+pub use terrain::{DemGrid, LatLonBounds, Terrain, TerrainHit, Viewpoint};
 
 #[cfg(test)]
 mod tests {
@@ -294,6 +295,7 @@ mod tests {
             let shift = (below - ground).length();
             // Mesh chord sag (5 cm) and curvature over 0.6 km (cm) are the
             // only departures from the formula.
+            eprintln!("{earth:?}: plateau shift {shift:.2} m, h·tan θi = {expected:.2} m");
             assert!(
                 (shift - expected).abs() < 1.0,
                 "{earth:?}: shift {shift:.2} m, expected {expected:.2} m (θi {:.2}°)",

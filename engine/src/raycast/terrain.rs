@@ -2,28 +2,37 @@
 //! East–North–Up frame and traced with an `obvhs` compressed wide BVH.
 //!
 //! Precision: the mesh is stored in f32 relative to the ENU frame at the
-//! patch centre (height 0), so vertex coordinates are at most a few thousand
-//! kilometres and f32 rounds them by at most half an ulp: 1.6 cm at 500 km,
-//! 6 cm at 2 000 km. [`Terrain::vertex_rounding_m`] reports the worst case
-//! measured while building. The f32 traversal only *finds* the triangle; the
-//! hit point is then recomputed in f64 on that triangle's plane from the f64
-//! ray, so the only f32 error left is the vertex rounding itself.
+//! patch centre (height 0). f32 rounds each coordinate by at most half an
+//! ulp: 1.6 cm up to 524 km from the centre, 3.1 cm up to 1 049 km; the worst
+//! vertex measured on a 1 100 km × 780 km patch is 2.2 cm
+//! ([`Terrain::vertex_rounding_m`] reports it for every mesh). The f32
+//! traversal only *finds* the triangle; the hit point is then recomputed in
+//! f64 on that triangle's plane from the f64 ray, so the vertex rounding is
+//! the only f32 error left.
 //!
-//! Tracing a ray: the analytic surfaces at the highest and the lowest DEM
-//! height (with the chord sag of the triangles) bracket the segment where
-//! the ray can meet the mesh; only that segment, typically a few kilometres
-//! long, is sent into the BVH. The primitive test is the watertight
-//! ray/triangle test of Woop, Benthin and Wald (JCGT 2013): a shared edge is
-//! evaluated from the same f32 numbers in both triangles (exactly negated),
-//! with an exact f64 fallback when an edge function is 0, so a ray cannot
-//! slip between two triangles.
+//! Tracing a ray: the analytic surfaces at the highest and the lowest mesh
+//! height (the latter lowered by the chord sag of the longest triangle edge)
+//! bracket the segment where the ray can meet the mesh; only that segment,
+//! typically a few kilometres long, is sent into the BVH, starting from a
+//! point near the mesh (which keeps the f32 ray accurate). The primitive
+//! test is the watertight ray/triangle test of Woop, Benthin and Wald (JCGT
+//! 2013): a shared edge is evaluated from the same f32 numbers in both
+//! triangles (exactly negated), with an exact f64 fallback when an edge
+//! function is 0, so a ray cannot slip between two triangles. The BVH boxes
+//! are enlarged by [`BOX_MARGIN_M`] so that the f32 box test cannot reject a
+//! ray that the triangle test accepts.
 //!
-//! Rays that miss the mesh (outside the DEM patch, or through a hole of it)
-//! fall back to the analytic surface at height 0.
+//! Rays that miss the mesh (outside the DEM patch) fall back to the analytic
+//! surface at height 0: a frame larger than its DEM still maps completely.
 //!
 //! Heights are used as heights above the model's surface (ellipsoidal on
 //! WGS84). DEMs usually give heights above the geoid; the difference (up to
 //! ±100 m) is not applied.
+//!
+//! Cost (measured, one core, 420 km, 30° off nadir, 1024 × 683 rays): about
+//! 220 ns per ray on a 1 500-triangle mesh and 360–450 ns on a 2.3 M-triangle
+//! one, of which the `obvhs` traversal is 60–75 % (4.2 and 8.7 node tests per
+//! ray, ≈ 25 ns each; single-ray traversal, no packets).
 
 use glam::{DMat3, DVec3, Vec3A};
 use obvhs::{
@@ -34,7 +43,8 @@ use obvhs::{
 };
 use rayon::prelude::*;
 
-use super::analytic::Quadric;
+use super::analytic::{Quadric, QuadricFrom};
+use super::atan2::atan2;
 use crate::earth::{EarthModel, Enu, Geodetic, WGS84_A_M, WGS84_B_M, WGS84_F, wrap_pi};
 use crate::{Error, Result};
 
@@ -50,10 +60,10 @@ pub const MAX_PATCH_RADIUS_M: f64 = 4_000_000.0;
 /// f32 rounding is a few ulp of the distance from the ray origin to the box:
 /// under 20 cm for origins up to 1 000 km away (the bracketed segments start
 /// within tens of kilometres of the mesh, except near the limb).
-const BOX_MARGIN_M: f32 = 0.25;
+pub const BOX_MARGIN_M: f32 = 0.25;
 
-/// Smallest magnitude of a component of a unit ray direction sent into the
-/// BVH (see `Terrain::trace_local`): twice f32 ε.
+/// Smallest magnitude of a component of a ray direction (of about unit
+/// length) sent into the BVH (see `Terrain::trace_local`): twice f32 ε.
 const MIN_DIR_COMPONENT: f32 = 2.0 * f32::EPSILON;
 
 /// Bounds in radians: (lat_min, lat_max, lon_min, lon_max). The longitude
@@ -170,6 +180,7 @@ impl DemGrid {
         let r1 = ((self.lat0_rad - lat_min) / self.dlat_rad).floor() + 1.0;
         let r0 = r0.max(0.0) as usize;
         let r1 = r1.min(self.rows as f64 - 1.0);
+        #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "NaN must fail the test")]
         if !(r1 >= r0 as f64) {
             return None;
         }
@@ -504,26 +515,20 @@ impl Terrain {
     /// (any length) on the mesh, or on the surface at height 0 when it misses
     /// the mesh; `None` when it misses both.
     pub fn first_hit(&self, origin_ecef_m: DVec3, dir_ecef: DVec3) -> Option<TerrainHit> {
-        let d = dir_ecef.try_normalize()?;
-        if let Some(p) = self.trace_mesh(origin_ecef_m, d) {
-            return Some(TerrainHit {
-                ecef_m: p,
-                geodetic: geodetic_of(&self.earth, p),
-                on_terrain: true,
-            });
+        self.viewpoint(origin_ecef_m).first_hit(dir_ecef)
+    }
+
+    /// The terms of the ray tests that depend only on the rays' common
+    /// origin (a camera position), computed once for many rays.
+    pub fn viewpoint(&self, origin_ecef_m: DVec3) -> Viewpoint<'_> {
+        Viewpoint {
+            terrain: self,
+            origin_ecef_m,
+            origin_local: self.ecef_to_local * (origin_ecef_m - self.centre_ecef_m),
+            top: QuadricFrom::new(self.top, origin_ecef_m),
+            bottom: QuadricFrom::new(self.bottom, origin_ecef_m),
+            surface: QuadricFrom::new(Quadric::raised(&self.earth, 0.0), origin_ecef_m),
         }
-        let t = Quadric::raised(&self.earth, 0.0).nearest_positive(origin_ecef_m, d)?;
-        let p = origin_ecef_m + t * d;
-        let (lat_rad, lon_rad) = self.earth.surface_lat_lon(p);
-        Some(TerrainHit {
-            ecef_m: p,
-            geodetic: Geodetic {
-                lat_rad,
-                lon_rad,
-                height_m: 0.0,
-            },
-            on_terrain: false,
-        })
     }
 
     /// Height of the mesh (metres above the model's surface) at a latitude/
@@ -537,45 +542,12 @@ impl Terrain {
             lon_rad,
             height_m: self.height_range_m.1 as f64 + 1_000.0,
         });
-        let p = self.trace_mesh(above, -up)?;
+        let p = self.viewpoint(above).trace_mesh(-up)?;
         Some(geodetic_of(&self.earth, p).height_m)
     }
 
-    /// First hit on the mesh of the ray (unit `d`), ECEF metres.
-    fn trace_mesh(&self, o: DVec3, d: DVec3) -> Option<DVec3> {
-        // Bracket: from where the ray enters the top surface to where it
-        // enters the bottom one (or leaves the top one when it passes
-        // above the bottom).
-        let (t0, t1) = self.top.roots(o, d)?;
-        let t_start = t0.max(0.0);
-        let t_end = match self.bottom.roots(o, d) {
-            Some((b0, _)) if b0 > t_start => b0.min(t1),
-            _ => t1,
-        };
-        if !(t_end > t_start) {
-            return None;
-        }
-        let start = o + t_start * d;
-        let start_local = self.ecef_to_local * (start - self.centre_ecef_m);
-        let d_local = self.ecef_to_local * d;
-        let len = t_end - t_start;
-        let t_max = len as f32 * 1.000_001 + 1.0;
-        let tri = self.trace_local(start_local.as_vec3a(), d_local.as_vec3a(), t_max)?;
-        // f64 intersection with the plane of the triangle found in f32.
-        let v = tri
-            .v
-            .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
-        let n = (v[1] - v[0]).cross(v[2] - v[0]);
-        let denom = n.dot(d_local);
-        if denom == 0.0 {
-            return None;
-        }
-        let t = n.dot(v[0] - start_local) / denom;
-        Some(start + t * d)
-    }
-
-    /// Nearest triangle hit by the f32 ray from `origin` along the unit
-    /// vector `dir` in the local frame, with 0 ≤ t ≤ `t_max_m`.
+    /// Nearest triangle hit by the f32 ray from `origin` along `dir` (about
+    /// unit length) in the local frame, with 0 ≤ t ≤ `t_max_m`.
     ///
     /// Direction components smaller than [`MIN_DIR_COMPONENT`] are raised to
     /// it (keeping their sign): `obvhs` replaces the inverse of a component
@@ -614,6 +586,86 @@ impl Terrain {
         self.tris
             .iter()
             .flat_map(|t| t.v.iter().map(|&p| Vec3A::from_array(p)))
+    }
+}
+
+/// Rays from one origin into a [`Terrain`] (see [`Terrain::viewpoint`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Viewpoint<'a> {
+    terrain: &'a Terrain,
+    origin_ecef_m: DVec3,
+    /// The origin in the local frame (f64).
+    origin_local: DVec3,
+    top: QuadricFrom,
+    bottom: QuadricFrom,
+    surface: QuadricFrom,
+}
+
+impl Viewpoint<'_> {
+    /// As [`Terrain::first_hit`] from this viewpoint's origin.
+    #[inline]
+    pub fn first_hit(&self, dir_ecef: DVec3) -> Option<TerrainHit> {
+        // The f32 ray wants a direction of about unit length (see
+        // `MIN_DIR_COMPONENT`); camera rays x·X + y·Y − Z already are.
+        let len2 = dir_ecef.length_squared();
+        let d = if (0.25..4.0).contains(&len2) {
+            dir_ecef
+        } else {
+            dir_ecef.try_normalize()?
+        };
+        let earth = &self.terrain.earth;
+        if let Some(p) = self.trace_mesh(d) {
+            return Some(TerrainHit {
+                ecef_m: p,
+                geodetic: geodetic_of(earth, p),
+                on_terrain: true,
+            });
+        }
+        let t = self.surface.nearest_positive(d)?;
+        let p = self.origin_ecef_m + t * d;
+        let (lat_rad, lon_rad) = surface_lat_lon_fast(earth, p);
+        Some(TerrainHit {
+            ecef_m: p,
+            geodetic: Geodetic {
+                lat_rad,
+                lon_rad,
+                height_m: 0.0,
+            },
+            on_terrain: false,
+        })
+    }
+
+    /// First hit on the mesh along `d` (|d| ≈ 1), ECEF metres.
+    fn trace_mesh(&self, d: DVec3) -> Option<DVec3> {
+        let terrain = self.terrain;
+        // Bracket: from where the ray enters the top surface to where it
+        // enters the bottom one (or leaves the top one when it passes
+        // above the bottom).
+        let (t0, t1) = self.top.roots(d)?;
+        let t_start = t0.max(0.0);
+        let t_end = match self.bottom.roots(d) {
+            Some((b0, _)) if b0 > t_start => b0.min(t1),
+            _ => t1,
+        };
+        #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "NaN must fail the test")]
+        if !(t_end > t_start) {
+            return None;
+        }
+        let d_local = terrain.ecef_to_local * d;
+        let start_local = self.origin_local + t_start * d_local;
+        let t_max = (t_end - t_start) as f32 * 1.000_001 + 1.0;
+        let tri = terrain.trace_local(start_local.as_vec3a(), d_local.as_vec3a(), t_max)?;
+        // f64 intersection with the plane of the triangle found in f32.
+        let v = tri
+            .v
+            .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+        let n = (v[1] - v[0]).cross(v[2] - v[0]);
+        let denom = n.dot(d_local);
+        if denom == 0.0 {
+            return None;
+        }
+        let t = n.dot(v[0] - start_local) / denom;
+        Some(self.origin_ecef_m + (t_start + t) * d)
     }
 }
 
@@ -660,8 +712,10 @@ impl WatertightRay {
             kx,
             ky,
             kz,
-            sx: dir[kx] / dir[kz],
-            sy: dir[ky] / dir[kz],
+            // One division; the shear only has to be the same for every
+            // triangle of this ray, not correctly rounded.
+            sx: dir[kx] * (1.0 / dir[kz]),
+            sy: dir[ky] * (1.0 / dir[kz]),
             sz: 1.0 / dir[kz],
         }
     }
@@ -713,17 +767,31 @@ impl WatertightRay {
     }
 }
 
+/// Latitude/longitude of a point on the model's surface, as
+/// [`EarthModel::surface_lat_lon`] with the vectorisable [`atan2`].
+#[inline(always)]
+pub(crate) fn surface_lat_lon_fast(earth: &EarthModel, p: DVec3) -> (f64, f64) {
+    let k = match *earth {
+        EarthModel::Sphere { .. } => 1.0,
+        EarthModel::Wgs84 => (WGS84_A_M * WGS84_A_M) / (WGS84_B_M * WGS84_B_M),
+    };
+    let rho = (p.x * p.x + p.y * p.y).sqrt();
+    (atan2(p.z * k, rho), atan2(p.y, p.x))
+}
+
 /// Geodetic coordinates of a point near the surface (terrain hits).
 ///
-/// WGS84: the same Bowring iteration as [`EarthModel::to_geodetic`] (two
-/// refinements), written with sines and cosines obtained from vectors
-/// instead of trigonometric calls: it is exact to rounding with respect to
-/// that function and about three times cheaper.
+/// WGS84: one step of Bowring's method from the parametric latitude, with
+/// sines and cosines taken from vectors instead of trigonometric calls, and
+/// h = ρ cos φ + z sin φ − a √(1 − e² sin² φ). Within 1 µm (latitude 2e-13
+/// rad, height 1e-6 m) of [`EarthModel::to_geodetic`] for heights from
+/// −500 m to 9 km (`fast_geodetic_matches_the_earth_module`); not meant for
+/// points far from the surface.
 #[inline]
 fn geodetic_of(earth: &EarthModel, p: DVec3) -> Geodetic {
     match *earth {
         EarthModel::Sphere { radius_m } => {
-            let (lat_rad, lon_rad) = earth.surface_lat_lon(p);
+            let (lat_rad, lon_rad) = surface_lat_lon_fast(earth, p);
             Geodetic {
                 lat_rad,
                 lon_rad,
@@ -738,30 +806,18 @@ fn geodetic_of(earth: &EarthModel, p: DVec3) -> Geodetic {
             let (a, b, f) = (WGS84_A_M, WGS84_B_M, WGS84_F);
             let e2 = f * (2.0 - f);
             let ep2 = (a * a - b * b) / (b * b);
-            // (sin, cos) of the angle of the vector (x, y): atan2(y, x).
-            let unit = |y: f64, x: f64| {
-                let n = (x * x + y * y).sqrt();
-                (y / n, x / n)
-            };
-            let (mut sb, mut cb) = unit(a * p.z, b * rho);
-            let (mut num, mut den) = (0.0, 1.0);
-            for _ in 0..2 {
-                num = p.z + ep2 * b * sb * sb * sb;
-                den = rho - e2 * a * cb * cb * cb;
-                let (sp, cp) = unit(num, den);
-                (sb, cb) = unit((1.0 - f) * sp, cp);
-            }
-            let (sp, cp) = unit(num, den);
-            let n = a / (1.0 - e2 * sp * sp).sqrt();
-            let height_m = if cp.abs() > 0.1 {
-                rho / cp - n
-            } else {
-                p.z / sp - n * (1.0 - e2)
-            };
+            // Parametric latitude β: (sin β, cos β) ∝ (a z, b ρ).
+            let (sy, cx) = (a * p.z, b * rho);
+            let n0 = (sy * sy + cx * cx).sqrt();
+            let inv3 = 1.0 / (n0 * n0 * n0);
+            let num = p.z + ep2 * b * sy * sy * sy * inv3;
+            let den = rho - e2 * a * cx * cx * cx * inv3;
+            let inv1 = 1.0 / (num * num + den * den).sqrt();
+            let (sp, cp) = (num * inv1, den * inv1);
             Geodetic {
-                lat_rad: num.atan2(den),
-                lon_rad: p.y.atan2(p.x),
-                height_m,
+                lat_rad: atan2(num, den),
+                lon_rad: atan2(p.y, p.x),
+                height_m: rho * cp + p.z * sp - a * (1.0 - e2 * sp * sp).sqrt(),
             }
         }
     }
@@ -825,25 +881,29 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn trig_free_geodetic_matches_the_earth_module() {
+    fn fast_geodetic_matches_the_earth_module() {
         let earth = EarthModel::Wgs84;
+        let mut worst = (0.0f64, 0.0f64);
         for &lat in &[-89.5, -60.0, -5.0, 0.0, 19.4, 45.0, 46.5, 80.0, 89.9] {
             for &lon in &[-179.0, -99.1, 0.0, 8.0, 150.0] {
-                for &h in &[-430.0, 0.0, 600.0, 4_810.0, 8_848.0] {
+                for &h in &[-500.0, 0.0, 600.0, 4_810.0, 9_000.0] {
                     let g = Geodetic::from_degrees(lat, lon, h);
                     let p = earth.to_ecef(g);
                     let fast = geodetic_of(&earth, p);
                     let slow = earth.to_geodetic(p);
-                    assert!(
-                        (fast.lat_rad - slow.lat_rad).abs() < 1e-13,
-                        "{lat} {lon} {h}"
+                    let (dlat, dh) = (
+                        (fast.lat_rad - slow.lat_rad).abs(),
+                        (fast.height_m - slow.height_m).abs(),
                     );
+                    worst = (worst.0.max(dlat), worst.1.max(dh));
+                    assert!(dlat < 2e-13, "{lat} {lon} {h}: {dlat:e} rad");
                     assert!((fast.lon_rad - slow.lon_rad).abs() < 1e-15);
-                    assert!((fast.height_m - slow.height_m).abs() < 1e-6);
-                    assert!((fast.height_m - h).abs() < 1e-3);
+                    assert!(dh < 1e-6, "{lat} {h}: {dh:e} m");
+                    assert!((fast.height_m - h).abs() < 1e-6);
                 }
             }
         }
+        eprintln!("one Bowring step: worst {:e} rad, {:e} m", worst.0, worst.1);
     }
 
     #[test]
