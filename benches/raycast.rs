@@ -4,10 +4,16 @@
 //!
 //! Run: `cargo bench --bench raycast -- --warm-up-time 1 --measurement-time 5`
 //!
+//! The machine is shared: besides wall-clock time, the `cpu_*` groups
+//! measure the CPU time of the whole process (all threads, from
+//! /proc/self/task/*/schedstat), which other processes do not inflate;
+//! their throughput unit is rays per CPU-second (×2 for two idle cores).
+//!
 //! Terrain cases: a synthetic 30″ (≈ 0.9 km) DEM over the frame's footprint
 //! (the density of SRTM30 / Copernicus GLO-90 resampled), and the real ETOPO20
 //! fixture of the repository (20′ cells, Mexico).
 
+use criterion::measurement::{Measurement, ValueFormatter};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use issgeo::camera::{Camera, Intrinsics, OrientationMode, Pointing};
 use issgeo::earth::{EarthModel, Enu, Geodetic};
@@ -111,5 +117,103 @@ fn bench_latlon_map(c: &mut Criterion) {
     }
 }
 
+/// CPU time of this process (all threads), nanoseconds.
+fn process_cpu_ns() -> u64 {
+    let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {
+        return 0;
+    };
+    tasks
+        .filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("schedstat")).ok())
+        .filter_map(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .sum()
+}
+
+/// Criterion measurement: process CPU time instead of wall-clock time.
+struct CpuTime;
+
+impl Measurement for CpuTime {
+    type Intermediate = u64;
+    type Value = u64;
+    fn start(&self) -> u64 {
+        process_cpu_ns()
+    }
+    fn end(&self, start: u64) -> u64 {
+        process_cpu_ns().saturating_sub(start)
+    }
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+    fn zero(&self) -> u64 {
+        0
+    }
+    fn to_f64(&self, v: &u64) -> f64 {
+        *v as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        &CpuFormatter
+    }
+}
+
+struct CpuFormatter;
+
+impl ValueFormatter for CpuFormatter {
+    fn scale_values(&self, _typical_ns: f64, values: &mut [f64]) -> &'static str {
+        values.iter_mut().for_each(|v| *v /= 1e6);
+        "ms-cpu"
+    }
+    fn scale_throughputs(
+        &self,
+        _typical: f64,
+        throughput: &Throughput,
+        values: &mut [f64],
+    ) -> &'static str {
+        let n = match throughput {
+            Throughput::Elements(n) => *n as f64,
+            _ => return "?",
+        };
+        values.iter_mut().for_each(|v| *v = n * 1e3 / *v);
+        "Mrays/cpu-s"
+    }
+    fn scale_for_machines(&self, _values: &mut [f64]) -> &'static str {
+        "ns"
+    }
+}
+
+fn bench_cpu(c: &mut Criterion<CpuTime>) {
+    let wgs84 = EarthModel::Wgs84;
+    let fine = synthetic_terrain(&camera(&wgs84, 4256, 2832), &wgs84, 30.0 / 3600.0);
+    let etopo = etopo_terrain(&camera(&wgs84, 4256, 2832), &wgs84);
+    for (w, h) in [(1024u32, 683u32), (4256, 2832)] {
+        let mut group = c.benchmark_group(format!("cpu_latlon_map_{w}x{h}"));
+        group.throughput(Throughput::Elements(w as u64 * h as u64));
+        group.sample_size(10);
+        for (name, earth) in [
+            ("sphere_into", EarthModel::PAPER_SPHERE),
+            ("ellipsoid_into", wgs84),
+        ] {
+            let cam = camera(&earth, w, h);
+            let mut map = latlon_map(&cam, &earth, None);
+            group.bench_function(BenchmarkId::from_parameter(name), |b| {
+                b.iter(|| latlon_map_into(&cam, &earth, None, &mut map))
+            });
+        }
+        if w == 1024 {
+            for (name, terrain) in [("terrain_30arcsec", &fine), ("terrain_etopo20", &etopo)] {
+                let cam = camera(&wgs84, w, h);
+                let mut map = latlon_map(&cam, &wgs84, Some(terrain));
+                group.bench_function(BenchmarkId::from_parameter(name), |b| {
+                    b.iter(|| latlon_map_into(&cam, &wgs84, Some(terrain), &mut map))
+                });
+            }
+        }
+        group.finish();
+    }
+}
+
 criterion_group!(benches, bench_latlon_map);
-criterion_main!(benches);
+criterion_group! {
+    name = cpu;
+    config = Criterion::default().with_measurement(CpuTime);
+    targets = bench_cpu
+}
+criterion_main!(benches, cpu);

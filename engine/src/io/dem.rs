@@ -414,6 +414,26 @@ mod tests {
     }
 
     #[test]
+    fn projected_rasters_are_refused_with_the_file_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let dst = dir.path().join("mercator_dem.tif");
+        {
+            let drv = gdal::DriverManager::get_driver_by_name("GTiff").unwrap();
+            let mut ds = drv.create_with_band_type::<f32, _>(&dst, 4, 4, 1).unwrap();
+            ds.set_geo_transform(&[1.0e6, 1000.0, 0.0, 5.0e6, 0.0, -1000.0])
+                .unwrap();
+            ds.set_spatial_ref(&gdal::spatial_ref::SpatialRef::from_epsg(3857).unwrap())
+                .unwrap();
+        }
+        let e = read_dem(&dst, None).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("mercator_dem.tif") && msg.contains("projected"),
+            "{msg}"
+        );
+    }
+
+    #[test]
     fn seam_runs_split_in_two() {
         // A global 1° raster starting at 20°E, read over 15°E…25°E.
         let w = Window::new(

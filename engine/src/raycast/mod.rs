@@ -120,6 +120,47 @@ mod tests {
     }
 
     #[test]
+    fn real_dem_terrain_over_the_alps_round_trips() {
+        // ETOPO20 fixture, sea floor clamped to the water surface.
+        let earth = EarthModel::Wgs84;
+        let cam = camera(&earth, d3s(512, 341), 44.5, 9.0, 35.0, -20.0);
+        let bounds = footprint_bounds(&cam, &earth, 0.3f64.to_radians()).unwrap();
+        let path = crate::testing::repo_data("dem/alps_italy_etopo20.tif");
+        let mut dem = crate::io::dem::read_dem(&path, Some(bounds)).unwrap();
+        assert!(
+            dem.clamp_min_height(0.0) > 0,
+            "the Ligurian Sea is in the patch"
+        );
+        let terrain = Terrain::from_dem(&dem, &earth, Some(bounds)).unwrap();
+        let (lo, hi) = terrain.height_range_m();
+        assert!(lo == 0.0 && hi > 1_500.0, "{lo}…{hi} m");
+        assert_round_trip(&cam, &earth, Some(&terrain), "Alps ETOPO20");
+        // Heights of the hits stay within the mesh's range, less the chord
+        // sag L²/8R of the longest edge (the cell diagonal, ~45 km here).
+        let sag = terrain.max_edge_m().powi(2) / (8.0 * 6_335_000.0);
+        let mut on_land = 0;
+        for row in (0..341).step_by(10) {
+            for col in (0..512).step_by(10) {
+                let g = pixel_to_ground(
+                    &cam,
+                    &earth,
+                    Some(&terrain),
+                    col as f64 + 0.5,
+                    row as f64 + 0.5,
+                )
+                .unwrap();
+                assert!(
+                    g.height_m > -sag - 1.0 && g.height_m < hi as f64 + 1.0,
+                    "{} m (sag {sag} m)",
+                    g.height_m
+                );
+                on_land += (g.height_m > 500.0) as usize;
+            }
+        }
+        assert!(on_land > 10, "{on_land} samples above 500 m");
+    }
+
+    #[test]
     fn terrain_hides_the_ground_behind_a_ridge() {
         // A point on the ellipsoid under 2.5 km hills, seen obliquely, is
         // generally inside the mesh, hence hidden; the terrain's own point
