@@ -222,6 +222,7 @@ impl Window {
             f0.min(f1).ceil().max(0.0),
             f0.max(f1).floor().min(rows as f64 - 1.0),
         );
+        #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "NaN must fail the test")]
         if !(hi >= lo) {
             return None;
         }
@@ -246,6 +247,7 @@ impl Window {
             j_lo = j_lo.max(0.0);
             j_hi = j_hi.min(cols as f64 - 1.0);
         }
+        #[allow(clippy::neg_cmp_op_on_partial_ord, reason = "NaN must fail the test")]
         if !(j_hi >= j_lo) {
             return None;
         }
@@ -409,6 +411,26 @@ mod tests {
         let all = read_dem(&path, None).unwrap();
         assert_eq!((all.rows, all.cols), (540, 1081));
         assert!(all.lat0_rad > 1.5);
+    }
+
+    #[test]
+    fn projected_rasters_are_refused_with_the_file_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let dst = dir.path().join("mercator_dem.tif");
+        {
+            let drv = gdal::DriverManager::get_driver_by_name("GTiff").unwrap();
+            let mut ds = drv.create_with_band_type::<f32, _>(&dst, 4, 4, 1).unwrap();
+            ds.set_geo_transform(&[1.0e6, 1000.0, 0.0, 5.0e6, 0.0, -1000.0])
+                .unwrap();
+            ds.set_spatial_ref(&gdal::spatial_ref::SpatialRef::from_epsg(3857).unwrap())
+                .unwrap();
+        }
+        let e = read_dem(&dst, None).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("mercator_dem.tif") && msg.contains("projected"),
+            "{msg}"
+        );
     }
 
     #[test]

@@ -12,6 +12,7 @@
 //! elsewhere.
 
 pub mod analytic;
+pub mod atan2;
 pub mod inverse;
 pub mod latlon_map;
 pub mod terrain;
@@ -19,7 +20,7 @@ pub mod terrain;
 pub use analytic::{intersect, intersect_height};
 pub use inverse::{OCCLUSION_TOLERANCE_M, footprint_bounds, ground_to_pixel, pixel_to_ground};
 pub use latlon_map::{LatLonMap, latlon_map, latlon_map_into};
-pub use terrain::{DemGrid, LatLonBounds, Terrain, TerrainHit};
+pub use terrain::{DemGrid, LatLonBounds, Terrain, TerrainHit, Viewpoint};
 
 #[cfg(test)]
 mod tests {
@@ -116,6 +117,47 @@ mod tests {
             let terrain = hills(&cam, &earth, 0.05);
             assert_round_trip(&cam, &earth, Some(&terrain), &format!("{earth:?} terrain"));
         }
+    }
+
+    #[test]
+    fn real_dem_terrain_over_the_alps_round_trips() {
+        // ETOPO20 fixture, sea floor clamped to the water surface.
+        let earth = EarthModel::Wgs84;
+        let cam = camera(&earth, d3s(512, 341), 44.5, 9.0, 35.0, -20.0);
+        let bounds = footprint_bounds(&cam, &earth, 0.3f64.to_radians()).unwrap();
+        let path = crate::testing::repo_data("dem/alps_italy_etopo20.tif");
+        let mut dem = crate::io::dem::read_dem(&path, Some(bounds)).unwrap();
+        assert!(
+            dem.clamp_min_height(0.0) > 0,
+            "the Ligurian Sea is in the patch"
+        );
+        let terrain = Terrain::from_dem(&dem, &earth, Some(bounds)).unwrap();
+        let (lo, hi) = terrain.height_range_m();
+        assert!(lo == 0.0 && hi > 1_500.0, "{lo}…{hi} m");
+        assert_round_trip(&cam, &earth, Some(&terrain), "Alps ETOPO20");
+        // Heights of the hits stay within the mesh's range, less the chord
+        // sag L²/8R of the longest edge (the cell diagonal, ~45 km here).
+        let sag = terrain.max_edge_m().powi(2) / (8.0 * 6_335_000.0);
+        let mut on_land = 0;
+        for row in (0..341).step_by(10) {
+            for col in (0..512).step_by(10) {
+                let g = pixel_to_ground(
+                    &cam,
+                    &earth,
+                    Some(&terrain),
+                    col as f64 + 0.5,
+                    row as f64 + 0.5,
+                )
+                .unwrap();
+                assert!(
+                    g.height_m > -sag - 1.0 && g.height_m < hi as f64 + 1.0,
+                    "{} m (sag {sag} m)",
+                    g.height_m
+                );
+                on_land += (g.height_m > 500.0) as usize;
+            }
+        }
+        assert!(on_land > 10, "{on_land} samples above 500 m");
     }
 
     #[test]
@@ -294,6 +336,7 @@ mod tests {
             let shift = (below - ground).length();
             // Mesh chord sag (5 cm) and curvature over 0.6 km (cm) are the
             // only departures from the formula.
+            eprintln!("{earth:?}: plateau shift {shift:.2} m, h·tan θi = {expected:.2} m");
             assert!(
                 (shift - expected).abs() < 1.0,
                 "{earth:?}: shift {shift:.2} m, expected {expected:.2} m (θi {:.2}°)",
