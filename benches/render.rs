@@ -2,13 +2,19 @@
 //! at 1024×683 and 4256×2832, from a real ISS state over the western
 //! Mediterranean (ISS053-E-13244's TLE and time), 46° off-nadir.
 //!
+//! - `textured_WxH`: the whole [`render`] (what the CLI and pipeline call);
+//! - `latlon_map_WxH`: its first stage alone, the ray cast;
+//! - `shade_WxH`: its second stage alone, footprints + texture sampling of a
+//!   precomputed lat/lon map.
+//!
 //! `cargo bench --bench render -- --warm-up-time 1 --measurement-time 5`
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use issgeo::camera::{Camera, Intrinsics, OrientationMode, Pointing};
 use issgeo::earth::EarthModel;
 use issgeo::orbit::Ephemeris;
-use issgeo::render::{RenderOptions, render};
+use issgeo::raycast::latlon_map;
+use issgeo::render::{RenderOptions, render, shade};
 use issgeo::texture::Texture;
 use issgeo_suite::data;
 
@@ -35,10 +41,16 @@ fn bench_render(c: &mut Criterion) {
         };
         let cam = Camera::place(k, &earth, state.pos_ecef_m, state.vel_ecef_m_s, &pointing);
         group.throughput(Throughput::Elements(w as u64 * h as u64));
+        let opts = RenderOptions::default();
         group.bench_function(format!("textured_{w}x{h}"), |b| {
-            b.iter(|| {
-                render(&cam, &earth, &texture, None, &RenderOptions::default()).expect("render")
-            })
+            b.iter(|| render(&cam, &earth, &texture, None, &opts).expect("render"))
+        });
+        group.bench_function(format!("latlon_map_{w}x{h}"), |b| {
+            b.iter(|| latlon_map(&cam, &earth, None))
+        });
+        let map = latlon_map(&cam, &earth, None);
+        group.bench_function(format!("shade_{w}x{h}"), |b| {
+            b.iter(|| shade(&map, &texture, &opts).expect("shade"))
         });
     }
     group.finish();

@@ -79,43 +79,139 @@ struct Level {
     width: usize,
     height: usize,
     texels: Vec<f32>,
+    /// `width`, `height` and `height − 1` as f64 (conversions kept out of
+    /// the sampler).
+    width_f: f64,
+    height_f: f64,
+    y_max: f64,
 }
 
 impl Level {
-    /// Bilinear interpolation between the four nearest texel centres at the
-    /// normalised position `u` ∈ [0, 1) (east from the antimeridian, already
-    /// wrapped) and `v` ∈ [0, 1] (south from the North Pole); longitude
-    /// wraps, rows clamp at the poles.
+    fn new(width: usize, height: usize, texels: Vec<f32>) -> Level {
+        Level {
+            width,
+            height,
+            texels,
+            width_f: width as f64,
+            height_f: height as f64,
+            y_max: height.saturating_sub(1) as f64,
+        }
+    }
+
+    /// The two texel rows around the normalised latitude `v` ∈ [0, 1]
+    /// (south from the North Pole), for bilinear taps along a parallel.
+    /// Rows clamp at the poles.
     #[inline]
-    fn bilinear(&self, u: f64, v: f64) -> f32 {
+    fn rows(&self, v: f64) -> Rows<'_> {
         let (w, h) = (self.width, self.height);
-        let x = u * w as f64 - 0.5;
-        let y = (v * h as f64 - 0.5).clamp(0.0, (h - 1) as f64);
-        let (xf, yf) = (x.floor(), y.floor());
-        let (fx, fy) = ((x - xf) as f32, (y - yf) as f32);
-        // x ≥ −0.5, so xf ≥ −1: column −1 is the last column.
-        let i0 = if xf < 0.0 {
-            w - 1
-        } else {
-            (xf as usize).min(w - 1)
-        };
-        let i1 = if i0 + 1 == w { 0 } else { i0 + 1 };
-        let j0 = yf as usize;
+        // Texel centres sit at +0.5; `y` ∈ [0, h − 1], so truncation is
+        // floor. Compare-and-select clamps (a NaN would stay NaN and cast to
+        // row 0) are cheaper than `f64::clamp`'s NaN rules, and the casts go
+        // through i32 (a level is far below 2³¹ texels on a side) because
+        // f64 → usize takes three times the instructions on x86-64.
+        let y = v * self.height_f - 0.5;
+        let y = if y < 0.0 { 0.0 } else { y };
+        let y = if y > self.y_max { self.y_max } else { y };
+        let j0 = (y as i32 as usize).min(h - 1);
         let j1 = (j0 + 1).min(h - 1);
-        let (r0, r1) = (
-            &self.texels[j0 * w..(j0 + 1) * w],
-            &self.texels[j1 * w..(j1 + 1) * w],
-        );
+        Rows {
+            r0: &self.texels[j0 * w..(j0 + 1) * w],
+            r1: &self.texels[j1 * w..(j1 + 1) * w],
+            fy: (y - j0 as i32 as f64) as f32,
+            width_f: self.width_f,
+        }
+    }
+}
+
+/// Two adjacent texel rows of a level and the weight of the lower one: the
+/// latitude half of a bilinear lookup, shared by all taps of a sample.
+struct Rows<'a> {
+    r0: &'a [f32],
+    r1: &'a [f32],
+    fy: f32,
+    width_f: f64,
+}
+
+impl Rows<'_> {
+    /// Bilinear interpolation between the four nearest texel centres at the
+    /// normalised longitude `u` ∈ [0, 1] (east from the antimeridian, already
+    /// wrapped); longitude wraps.
+    #[inline]
+    fn at(&self, u: f64) -> f32 {
+        let (r0, r1) = (self.r0, self.r1);
+        let w = r0.len();
+        // x = u·w − 0.5 ≥ −0.5 is the position between texel centres; with
+        // x1 = x + 1 ≥ 0 truncation is floor, and column i − 1 of x1 is
+        // column floor(x) of x, where −1 is the last column. The `min` only
+        // guards against u outside [0, 1]; with it the compiler sees that
+        // i0, i1 < w and drops the bounds checks.
+        let x1 = u * self.width_f + 0.5;
+        let i = (x1 as i32 as usize).min(w);
+        let fx = (x1 - i as i32 as f64) as f32;
+        let i0 = if i == 0 { w - 1 } else { i - 1 };
+        let i1 = if i == w { 0 } else { i };
         let top = r0[i0] + fx * (r0[i1] - r0[i0]);
         let bottom = r1[i0] + fx * (r1[i1] - r1[i0]);
-        top + fy * (bottom - top)
+        top + self.fy * (bottom - top)
     }
+}
+
+/// `x − ⌊x⌋` ∈ [0, 1] without a libm call (`f64::floor` is a function call
+/// on baseline x86-64). Values already in [0, 1) — every longitude a
+/// lat/lon map holds — return at once; others are truncated through i64
+/// and corrected for negatives.
+#[inline(always)]
+fn fract_floor(x: f64) -> f64 {
+    if (0.0..1.0).contains(&x) {
+        x
+    } else if x.abs() < 4.0e15 {
+        let t = x as i64 as f64;
+        let f = if t > x { t - 1.0 } else { t };
+        x - f
+    } else {
+        // Beyond 2^52 every f64 is an integer (and infinities/NaN are not
+        // passed here): position 0.
+        0.0
+    }
+}
+
+/// log2 of a positive, finite `x` from its exponent bits and a degree-5
+/// polynomial of the mantissa (least squares on [1, 2), max error 1.7e-5,
+/// exact at powers of two), in place of a libm call. Only the mip level
+/// comes from it, where 2e-5 of a level is invisible.
+#[inline(always)]
+fn fast_log2(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let e = ((bits >> 23) & 0xff) as i32 - 127;
+    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000) - 1.0;
+    let p = m
+        * (1.441_879_9
+            + m * (-0.708_865_2 + m * (0.415_245_56 + m * (-0.193_516_53 + m * 0.045_268_293))));
+    e as f32 + p
+}
+
+/// cos φ for a latitude in [−π/2, π/2], as sin(π/2 − |φ|) by its Taylor
+/// series to the 13th power (error < 1e-9; relative accuracy is kept near the
+/// poles, and the pole itself gives exactly 0), evaluated in Estrin's scheme
+/// for a short dependency chain. Footprint arithmetic only.
+#[inline(always)]
+pub(crate) fn cos_lat(lat_rad: f64) -> f64 {
+    let c = FRAC_PI_2 - lat_rad.abs();
+    let c2 = c * c;
+    let c4 = c2 * c2;
+    let c8 = c4 * c4;
+    let lo = (1.0 - c2 * (1.0 / 6.0)) + c4 * (1.0 / 120.0 - c2 * (1.0 / 5040.0));
+    let hi = (1.0 / 362_880.0 - c2 * (1.0 / 39_916_800.0)) + c4 * (1.0 / 6_227_020_800.0);
+    c * (lo + c8 * hi)
 }
 
 /// A global equirectangular luminance texture with its mip pyramid.
 #[derive(Clone)]
 pub struct Texture {
     levels: Vec<Level>,
+    /// [`Texture::texel_rad`], and its inverse (level-0 texels per radian).
+    texel_rad: f64,
+    inv_texel_rad: f64,
     source: PathBuf,
     black_level: f32,
 }
@@ -213,21 +309,15 @@ impl Texture {
                 *v = (*v - black_level).max(0.0);
             }
         }
-        let mut levels = vec![Level {
-            width,
-            height,
-            texels: data,
-        }];
+        let mut levels = vec![Level::new(width, height, data)];
         while let Some(last) = levels.last().filter(|l| l.width > 1 || l.height > 1) {
             let (w, h) = (last.width.div_ceil(2), last.height.div_ceil(2));
             let texels = resample::resample_area(&last.texels, last.width, last.height, w, h);
-            levels.push(Level {
-                width: w,
-                height: h,
-                texels,
-            });
+            levels.push(Level::new(w, h, texels));
         }
         Ok(Texture {
+            texel_rad: PI / height as f64,
+            inv_texel_rad: height as f64 / PI,
             levels,
             source: source.to_path_buf(),
             black_level,
@@ -269,7 +359,7 @@ impl Texture {
     /// Angular size of a level-0 texel, radians: π/H of latitude, the same
     /// 2π/W of longitude (cos φ times that on the ground east–west).
     pub fn texel_rad(&self) -> f64 {
-        PI / self.height() as f64
+        self.texel_rad
     }
 
     /// Filtered luminance at (`lat_rad`, `lon_rad`) for an output pixel that
@@ -298,60 +388,83 @@ impl Texture {
         } else {
             0.0
         };
+        self.sample_clamped(lat, lon_rad, cos_lat(lat), fp * fp)
+    }
+
+    /// [`Texture::sample`] for a finite latitude already within ±π/2, a
+    /// finite longitude, `cos_lat` = [`cos_lat`]`(lat_rad)` and the *square*
+    /// of the footprint (radians², ≥ 0): the renderer has both at hand, and
+    /// this way the common magnified case needs no square root or division.
+    #[inline]
+    pub(crate) fn sample_clamped(
+        &self,
+        lat_rad: f64,
+        lon_rad: f64,
+        cos_lat: f64,
+        footprint2_rad2: f64,
+    ) -> f32 {
+        // Normalised coordinates: u east from the antimeridian (wrapped per
+        // tap below), v south from the North Pole.
+        let v = (FRAC_PI_2 - lat_rad) * (1.0 / PI);
+        let u = fract_floor((lon_rad + PI) * (1.0 / TAU));
+        // The east–west extent fp / cos φ is at least the north–south one
+        // (and when clamped to the whole parallel it is 2H texels), so
+        // fp / cos φ ≤ 1 texel is magnification both ways: one tap, level 0.
+        // That is most pixels of a render at or above the texture's
+        // resolution; the test is squared to avoid the root and the division.
+        let ct = cos_lat * self.texel_rad;
+        if footprint2_rad2 <= ct * ct {
+            return self.levels[0].rows(v).at(u);
+        }
+        let fp = footprint2_rad2.sqrt();
         // Extents in level-0 texels (a texel is π/H = 2π/W radians both ways).
-        let t0 = self.texel_rad();
-        let ns = fp / t0;
-        // cos φ underflows to ~6e-17 at the pole: the whole parallel.
-        let ew_rad = (fp / lat.cos().max(1e-300)).min(TAU);
-        let ew = ew_rad / t0;
+        // cos φ is 0 at the pole: the whole parallel.
+        let ew_rad = (fp / cos_lat.max(1e-300)).min(TAU);
+        let ew = ew_rad * self.inv_texel_rad;
+        let ns = fp * self.inv_texel_rad;
         let ratio = ew / ns.max(1.0);
         let taps = if ratio > 1.5 {
-            (ratio - 0.5).ceil().min(Self::MAX_ANISOTROPY as f64) as usize
+            // ⌈ratio − 0.5⌉, capped (positive, so truncation + 1 unless exact).
+            let r = (ratio - 0.5).min(Self::MAX_ANISOTROPY as f64);
+            let c = r as usize;
+            if (c as f64) < r { c + 1 } else { c }
         } else {
             1
         };
-        let lod = ns.max(ew / taps as f64).log2();
-        // Normalised coordinates: u east from the antimeridian (wrapped per
-        // tap below), v south from the North Pole.
-        let v = (FRAC_PI_2 - lat) / PI;
-        let u = (lon_rad + PI) / TAU;
+        let lod = fast_log2(ns.max(ew / taps as f64) as f32);
+        // The two levels around `lod` (log2 of the wanted texel size in
+        // level-0 texels; ≤ 0 is level 0) and the weight of the coarser.
+        let last = self.levels.len() - 1;
+        let (k, t) = if !(lod > 0.0) {
+            (0, 0.0)
+        } else if lod >= last as f32 {
+            (last, 0.0)
+        } else {
+            let k = lod as usize;
+            (k, lod - k as f32)
+        };
+        let fine = self.levels[k].rows(v);
+        let coarse = (t != 0.0).then(|| self.levels[k + 1].rows(v));
+        let trilinear = |u: f64| -> f32 {
+            let a = fine.at(u);
+            match &coarse {
+                Some(c) => a + t * (c.at(u) - a),
+                None => a,
+            }
+        };
         if taps == 1 {
-            return self.trilinear(u - u.floor(), v, lod);
+            return trilinear(u);
         }
         let step = ew_rad / (TAU * taps as f64);
         let first = u - 0.5 * ew_rad / TAU + 0.5 * step;
         let sum: f32 = (0..taps)
-            .map(|m| {
-                let um = first + m as f64 * step;
-                self.trilinear(um - um.floor(), v, lod)
-            })
+            .map(|m| trilinear(fract_floor(first + m as f64 * step)))
             .sum();
         sum / taps as f32
     }
 
     /// Most taps [`Texture::sample`] spreads along a parallel.
     pub const MAX_ANISOTROPY: usize = 16;
-
-    /// Blend of the two levels around `lod` (log2 of the wanted texel size in
-    /// level-0 texels; ≤ 0 is level 0) at normalised (u, v), see [`Level::bilinear`].
-    #[inline]
-    fn trilinear(&self, u: f64, v: f64, lod: f64) -> f32 {
-        let last = self.levels.len() - 1;
-        if !(lod > 0.0) {
-            return self.levels[0].bilinear(u, v);
-        }
-        if lod >= last as f64 {
-            return self.levels[last].bilinear(u, v);
-        }
-        let k = lod as usize;
-        let t = (lod - k as f64) as f32;
-        let a = self.levels[k].bilinear(u, v);
-        if t == 0.0 {
-            return a;
-        }
-        let b = self.levels[k + 1].bilinear(u, v);
-        a + t * (b - a)
-    }
 }
 
 /// A global grid must be non-empty, 2:1 and hold width × height values.

@@ -519,3 +519,146 @@ fn geotiff_global_grids_load_and_others_are_refused() {
         "{msg}"
     );
 }
+
+#[test]
+fn fast_helpers_match_libm() {
+    // log2: exact at powers of two (whole mip levels), ≤ 2e-5 of a level
+    // elsewhere, continuous across octaves.
+    for e in -20..=20 {
+        let x = 2f32.powi(e);
+        assert_eq!(fast_log2(x), e as f32);
+        let below = fast_log2(x * (1.0 - f32::EPSILON));
+        assert!((below - e as f32).abs() < 2e-5, "{e}: {below}");
+    }
+    let mut rng = Rng(29);
+    for _ in 0..100_000 {
+        let x = 2f64.powf(40.0 * rng.next_f64() - 20.0) as f32;
+        assert!((fast_log2(x) - x.log2()).abs() < 2e-5, "{x}");
+    }
+    // cos φ: within 1e-9, exactly 0 at the poles, relative accuracy kept
+    // near them (the east–west footprint is fp / cos φ).
+    for k in 0..=100_000 {
+        let lat = -FRAC_PI_2 + PI * k as f64 / 100_000.0;
+        let (c, want) = (cos_lat(lat), lat.cos());
+        assert!((c - want).abs() < 1e-9, "{lat}: {c} vs {want}");
+        if want > 1e-12 {
+            assert!((c / want - 1.0).abs() < 1e-9, "{lat}: {c} vs {want}");
+        }
+    }
+    assert_eq!((cos_lat(FRAC_PI_2), cos_lat(-FRAC_PI_2)), (0.0, 0.0));
+    // x − ⌊x⌋ for the values the sampler wraps.
+    for x in [
+        0.0,
+        0.25,
+        0.999,
+        1.0,
+        1.5,
+        -0.25,
+        -1.0,
+        -3.75,
+        7.125,
+        1e12 + 0.5,
+        -1e12 - 0.5,
+    ] {
+        let (f, want) = (fract_floor(x), x - x.floor());
+        assert!(
+            (f - want).abs() < 1e-12 && (0.0..1.0).contains(&f),
+            "{x}: {f}"
+        );
+    }
+    assert_eq!(fract_floor(1e300), 0.0);
+}
+
+/// The sampler as its documentation states it, written plainly (libm
+/// floor/log2/cos, f64 throughout, one bilinear lookup per tap and level).
+fn reference_sample(t: &Texture, lat_rad: f64, lon_rad: f64, footprint_rad: f64) -> f32 {
+    let bilinear = |k: usize, u: f64, v: f64| -> f64 {
+        let (w, h, d) = t.level(k).unwrap();
+        let x = u * w as f64 - 0.5;
+        let y = (v * h as f64 - 0.5).clamp(0.0, (h - 1) as f64);
+        let (fx, fy) = (x - x.floor(), y - y.floor());
+        let i0 = (x.floor() as i64).rem_euclid(w as i64) as usize;
+        let i1 = (i0 + 1) % w;
+        let j0 = y.floor() as usize;
+        let j1 = (j0 + 1).min(h - 1);
+        let at = |i: usize, j: usize| d[j * w + i] as f64;
+        let top = at(i0, j0) * (1.0 - fx) + at(i1, j0) * fx;
+        let bottom = at(i0, j1) * (1.0 - fx) + at(i1, j1) * fx;
+        top * (1.0 - fy) + bottom * fy
+    };
+    let lat = lat_rad.clamp(-FRAC_PI_2, FRAC_PI_2);
+    let fp = footprint_rad.max(0.0);
+    let t0 = t.texel_rad();
+    let ns = fp / t0;
+    let ew_rad = (fp / lat.cos().max(1e-300)).min(TAU);
+    let ew = ew_rad / t0;
+    let ratio = ew / ns.max(1.0);
+    let taps = if ratio > 1.5 {
+        (ratio - 0.5).ceil().min(Texture::MAX_ANISOTROPY as f64) as usize
+    } else {
+        1
+    };
+    let lod = ns.max(ew / taps as f64).log2();
+    let last = t.level_count() - 1;
+    let trilinear = |u: f64, v: f64| -> f64 {
+        if !(lod > 0.0) {
+            bilinear(0, u, v)
+        } else if lod >= last as f64 {
+            bilinear(last, u, v)
+        } else {
+            let k = lod.floor() as usize;
+            let f = lod - k as f64;
+            bilinear(k, u, v) * (1.0 - f) + bilinear(k + 1, u, v) * f
+        }
+    };
+    let v = (FRAC_PI_2 - lat) / PI;
+    let u = (lon_rad + PI) / TAU;
+    let step = ew_rad / (TAU * taps as f64);
+    let first = u - 0.5 * ew_rad / TAU + 0.5 * step;
+    let sum: f64 = (0..taps)
+        .map(|m| {
+            let um = if taps == 1 {
+                u
+            } else {
+                first + m as f64 * step
+            };
+            trilinear(um - um.floor(), v)
+        })
+        .sum();
+    (sum / taps as f64) as f32
+}
+
+#[test]
+fn fast_sampler_matches_the_plain_reference() {
+    // Random positions (all latitudes, longitudes over several turns) and
+    // footprints from 1/100 to 1000 texels: every path of the sampler
+    // (magnified, one tap, anisotropic, coarsest level, poles).
+    for (t, label) in [
+        (random_texture(128, 64, 31), "random 128×64"),
+        (
+            Texture::load(&repo_data("textures/BlackMarble_VIIRS_4096x2048.jpg")).unwrap(),
+            "Black Marble",
+        ),
+    ] {
+        let mut rng = Rng(37);
+        let mut worst = 0f32;
+        for k in 0..200_000 {
+            let lat = if k % 50 == 0 {
+                FRAC_PI_2 * (1.0 - 1e-4 * rng.next_f64())
+            } else {
+                (2.0 * rng.next_f64() - 1.0).asin()
+            };
+            let lon = (rng.next_f64() - 0.5) * 3.0 * TAU;
+            let fp = t.texel_rad() * 10f64.powf(5.0 * rng.next_f64() - 2.0);
+            let (a, b) = (t.sample(lat, lon, fp), reference_sample(&t, lat, lon, fp));
+            // f32 blending and the 2e-5-of-a-level log2: a few 1e-6 of the
+            // texel contrast (≤ 1 here).
+            worst = worst.max((a - b).abs());
+            assert!(
+                (a - b).abs() < 1e-4,
+                "{label}: {lat}, {lon}, {fp}: {a} vs {b}"
+            );
+        }
+        eprintln!("{label}: worst |fast − reference| {worst:.2e}");
+    }
+}
