@@ -148,6 +148,10 @@ fn shade_band(map: &LatLonMap, texture: &Texture, gain: f32, row0: usize, out: &
 ///
 /// [`render`] is `latlon_map` followed by this; call it directly to shade a
 /// map again (another texture or exposure) without casting the rays again.
+/// The map follows [`LatLonMap`]'s conventions (NaN off the Earth, and
+/// longitudes in [−π, π] as the ray caster gives them: the footprint takes
+/// neighbour differences modulo 2π once). Other values do not panic; they
+/// give a wrong footprint (a blurrier pixel) or a black one.
 ///
 /// # Errors
 /// [`Error::Parameter`] when the exposure is not a finite positive number.

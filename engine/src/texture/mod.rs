@@ -418,20 +418,23 @@ impl Texture {
         }
         let fp = footprint2_rad2.sqrt();
         // Extents in level-0 texels (a texel is π/H = 2π/W radians both ways).
-        // cos φ is 0 at the pole: the whole parallel.
+        // cos φ is 0 at the pole: the whole parallel. Divisions are kept off
+        // this path where a multiplication does (they sit on the chain that
+        // leads to the texel loads).
         let ew_rad = (fp / cos_lat.max(1e-300)).min(TAU);
         let ew = ew_rad * self.inv_texel_rad;
         let ns = fp * self.inv_texel_rad;
-        let ratio = ew / ns.max(1.0);
+        let ratio = if ns > 1.0 { ew / ns } else { ew };
         let taps = if ratio > 1.5 {
             // ⌈ratio − 0.5⌉, capped (positive, so truncation + 1 unless exact).
             let r = (ratio - 0.5).min(Self::MAX_ANISOTROPY as f64);
-            let c = r as usize;
+            let c = r as i32 as usize;
             if (c as f64) < r { c + 1 } else { c }
         } else {
             1
         };
-        let lod = fast_log2(ns.max(ew / taps as f64) as f32);
+        let inv_taps = INV_TAPS[taps];
+        let lod = fast_log2(ns.max(ew * inv_taps) as f32);
         // The two levels around `lod` (log2 of the wanted texel size in
         // level-0 texels; ≤ 0 is level 0) and the weight of the coarser.
         let last = self.levels.len() - 1;
@@ -440,7 +443,7 @@ impl Texture {
         } else if lod >= last as f32 {
             (last, 0.0)
         } else {
-            let k = lod as usize;
+            let k = lod as i32 as usize;
             (k, lod - k as f32)
         };
         let fine = self.levels[k].rows(v);
@@ -455,17 +458,29 @@ impl Texture {
         if taps == 1 {
             return trilinear(u);
         }
-        let step = ew_rad / (TAU * taps as f64);
-        let first = u - 0.5 * ew_rad / TAU + 0.5 * step;
+        // Taps at the centres of `taps` equal parts of the east–west extent.
+        let step = ew_rad * (1.0 / TAU) * inv_taps;
+        let first = u - 0.5 * ew_rad * (1.0 / TAU) + 0.5 * step;
         let sum: f32 = (0..taps)
             .map(|m| trilinear(fract_floor(first + m as f64 * step)))
             .sum();
-        sum / taps as f32
+        sum * inv_taps as f32
     }
 
     /// Most taps [`Texture::sample`] spreads along a parallel.
     pub const MAX_ANISOTROPY: usize = 16;
 }
+
+/// 1 / n for every tap count n of [`Texture::sample`] (index 0 unused).
+const INV_TAPS: [f64; Texture::MAX_ANISOTROPY + 1] = {
+    let mut t = [0.0; Texture::MAX_ANISOTROPY + 1];
+    let mut n = 1;
+    while n <= Texture::MAX_ANISOTROPY {
+        t[n] = 1.0 / n as f64;
+        n += 1;
+    }
+    t
+};
 
 /// A global grid must be non-empty, 2:1 and hold width × height values.
 fn check_grid(width: usize, height: usize, len: usize, source: &Path) -> Result<()> {
