@@ -15,6 +15,7 @@ pub mod camera;
 pub mod earth;
 pub mod error;
 pub mod io;
+pub mod matcher;
 pub mod orbit;
 pub mod raycast;
 pub mod render;
