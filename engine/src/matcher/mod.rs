@@ -573,6 +573,28 @@ impl Matcher {
         Ok((o.matches0, o.mscores0, o.scores))
     }
 
+    /// Per-op timing tables of the detector on `img` (at its native size)
+    /// and of LightGlue on two feature sets. For profiling only.
+    #[doc(hidden)]
+    pub fn profile(&self, img: &RgbImage, f0: &Features, f1: &Features) -> Result<String> {
+        let (wd, hd) = img.dimensions();
+        let (input, hp, wp) = detect::prepare_input(img, wd, hd);
+        let det = self.detector.profile(&input, hp, wp, &self.exec_full)?;
+        let k0 =
+            detect::normalise_keypoints(&f0.keypoints_det, f0.detector_size.0, f0.detector_size.1);
+        let k1 =
+            detect::normalise_keypoints(&f1.keypoints_det, f1.detector_size.0, f1.detector_size.1);
+        let lg =
+            self.lightglue
+                .profile(&k0, &f0.descriptors, &k1, &f1.descriptors, &self.exec_full)?;
+        Ok(format!(
+            "detector {wd}x{hd} (split head: {}):\n{det}LightGlue N={} M={}:\n{lg}",
+            self.detector.head.is_some(),
+            f0.len(),
+            f1.len()
+        ))
+    }
+
     /// The detector's cropped heatmap for an image already at detector size
     /// (tests, benches): `[hd · wd]` row-major.
     #[doc(hidden)]

@@ -403,6 +403,21 @@ impl Detector {
         }
         Ok(DetectorOutput { heatmap, desc_map })
     }
+
+    /// Per-op timing of one run (see [`profile_plan`]).
+    pub fn profile(
+        &self,
+        image: &[f32],
+        hp: usize,
+        wp: usize,
+        executor: &multithread::Executor,
+    ) -> Result<String> {
+        let plan = self.plan(hp, wp)?;
+        let input = Tensor::from_shape(&[1, 3, hp, wp], image)
+            .map_err(|e| tract_err(&self.path, "building the input tensor", e))?;
+        profile_plan(&plan, tvec![input.into_tvalue()], executor)
+            .map_err(|e| tract_err(&self.path, "profiling", e))
+    }
 }
 
 /// A loaded LightGlue with symbolic keypoint counts (one plan for all sizes).
@@ -437,6 +452,31 @@ impl LightGlue {
             origin,
             plan,
         })
+    }
+
+    /// Per-op timing of one run (see [`profile_plan`]).
+    pub fn profile(
+        &self,
+        kpts0: &[f32],
+        desc0: &[f32],
+        kpts1: &[f32],
+        desc1: &[f32],
+        executor: &multithread::Executor,
+    ) -> Result<String> {
+        let (n, m) = (kpts0.len() / 2, kpts1.len() / 2);
+        let t = |shape: &[usize], data: &[f32]| {
+            Tensor::from_shape(shape, data)
+                .map(|t| t.into_tvalue())
+                .map_err(|e| tract_err(&self.path, "building an input tensor", e))
+        };
+        let inputs = tvec![
+            t(&[1, n, 2], kpts0)?,
+            t(&[1, m, 2], kpts1)?,
+            t(&[1, n, DESC_DIM], desc0)?,
+            t(&[1, m, DESC_DIM], desc1)?,
+        ];
+        profile_plan(&self.plan, inputs, executor)
+            .map_err(|e| tract_err(&self.path, "profiling", e))
     }
 
     /// Runs LightGlue on normalised keypoints (`[n, 2]` flattened) and
@@ -496,6 +536,60 @@ impl LightGlue {
             scores: scores.iter().copied().collect(),
         })
     }
+}
+
+/// Runs a plan once, timing every node, and returns a table of the op
+/// kinds by total time (then the 12 slowest nodes). For profiling only.
+pub(crate) fn profile_plan(
+    plan: &Arc<TypedRunnableModel>,
+    inputs: TVec<TValue>,
+    executor: &multithread::Executor,
+) -> TractResult<String> {
+    use std::time::Instant;
+    let mut per_node: Vec<(String, String, f64)> = Vec::new();
+    let mut state = plan.spawn()?;
+    let t0 = Instant::now();
+    multithread::multithread_tract_scope(executor.clone(), || {
+        state.run_plan_with_eval(inputs, |ctx, op_state, node, input| {
+            let t = Instant::now();
+            let r = tract_onnx::tract_core::plan::eval(ctx, op_state, node, input);
+            let kind = node.op().name().to_string();
+            per_node.push((
+                kind,
+                format!(
+                    "{} [{}] -> {}",
+                    node.name,
+                    node.op().info().unwrap_or_default().join("; "),
+                    node.outputs
+                        .first()
+                        .map(|o| format!("{:?}", o.fact))
+                        .unwrap_or_default()
+                ),
+                t.elapsed().as_secs_f64(),
+            ));
+            r
+        })
+    })?;
+    let total = t0.elapsed().as_secs_f64();
+    let mut by_kind: HashMap<String, (f64, usize)> = HashMap::new();
+    for (k, _, t) in &per_node {
+        let e = by_kind.entry(k.clone()).or_default();
+        e.0 += t;
+        e.1 += 1;
+    }
+    let mut kinds: Vec<_> = by_kind.into_iter().collect();
+    kinds.sort_by(|a, b| b.1.0.total_cmp(&a.1.0));
+    let mut out = format!("total {total:.3} s wall over {} nodes\n", per_node.len());
+    for (k, (t, n)) in kinds.iter().take(15) {
+        out += &format!("  {:>8.3} s {:>5.1} % {n:>4}x {k}\n", t, 100.0 * t / total);
+    }
+    per_node.sort_by(|a, b| b.2.total_cmp(&a.2));
+    out += "slowest nodes:\n";
+    for (_, name, t) in per_node.iter().take(12) {
+        let name: String = name.chars().take(150).collect();
+        out += &format!("  {t:>8.4} s {name}\n");
+    }
+    Ok(out)
 }
 
 /// Builds a thread pool for tract's matrix products (`threads` ≤ 1: none).
