@@ -80,9 +80,9 @@ fn bench(c: &mut Criterion) {
     let f0 = m.detect(&img1024).expect("detect");
     let f1 = m.detect(&rot1024).expect("detect");
     eprintln!(
-        "threads={} split descriptor head={} keypoints {} / {}",
+        "threads={} detector graph {:?}, keypoints {} / {}",
         threads(),
-        m.split_descriptor_head(),
+        m.detector_graph(),
         f0.len(),
         f1.len()
     );

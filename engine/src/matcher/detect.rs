@@ -206,23 +206,7 @@ pub fn sample_head(
             }
         }
     }
-    let n = peaks.len();
-    if n == 0 {
-        return Vec::new();
-    }
-    // nalgebra is column-major: a row-major [n, taps] buffer is the
-    // column-major [taps, n] matrix, and the weights [DESC_DIM, taps] are
-    // column-major [taps, DESC_DIM]. out = Wᵀ · P is [DESC_DIM, n] column-major
-    // = row-major [n, DESC_DIM].
-    let p = nalgebra::DMatrixView::from_slice(&patches, taps, n);
-    let w = nalgebra::DMatrixView::from_slice(&head.weights, taps, DESC_DIM);
-    let mut out = w.transpose() * p;
-    for mut col in out.column_iter_mut() {
-        for (v, b) in col.iter_mut().zip(&head.bias) {
-            *v += b;
-        }
-    }
-    out.as_slice().to_vec()
+    super::tail::head_product(&patches, head, peaks.len())
 }
 
 /// Divides each `dim`-wide row by its L2 norm (rows of zeros stay zero).

@@ -22,6 +22,7 @@ pub mod geometry;
 mod guided;
 mod models;
 mod output;
+mod tail;
 
 #[cfg(test)]
 mod tests;
@@ -53,6 +54,22 @@ pub enum RobustModel {
     Fundamental,
     /// Inlier under both.
     Both,
+}
+
+/// How the DISK graph is evaluated. All three give the same keypoints and
+/// descriptors (to f32 rounding); they differ in time and memory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DetectorGraph {
+    /// tract runs the U-Net up to its last level; that level (upsampling,
+    /// InstanceNorm, PReLU, 5×5 convolution) runs in Rust, the heatmap in
+    /// strips and the descriptors at the keypoints only. Fastest, least memory.
+    Fused,
+    /// tract runs the whole U-Net with the last convolution cut to its
+    /// heatmap channel; descriptors are computed at the keypoints.
+    SplitHead,
+    /// The graph as in the file (dense 128-channel descriptor map:
+    /// 512 MB at 1024²).
+    Dense,
 }
 
 /// Matcher settings. `Default` gives the reference pipeline (LightGlue's
@@ -91,10 +108,9 @@ pub struct MatcherConfig {
     /// Detect the two images concurrently (each with half the threads) when
     /// there are at least two threads. Doubles the detector's peak memory.
     pub parallel_detect: bool,
-    /// Run the detector's full dense descriptor head instead of computing
-    /// descriptors at the keypoints only (slower, 512 MB more at 1024²; kept
-    /// to check the fast path against).
-    pub dense_descriptors: bool,
+    /// How the detector graph is evaluated (the faster modes fall back to
+    /// the next simpler one when a custom model file is shaped differently).
+    pub detector_graph: DetectorGraph,
     /// Largest detector input accepted, pixels (w × h after resizing).
     pub max_detector_pixels: u64,
     /// Detector / matcher ONNX files; `None`: the defaults in
@@ -120,7 +136,7 @@ impl Default for MatcherConfig {
             robust_model: RobustModel::Homography,
             threads: 0,
             parallel_detect: true,
-            dense_descriptors: false,
+            detector_graph: DetectorGraph::Fused,
             max_detector_pixels: 2048 * 2048,
             detector_path: None,
             matcher_path: None,
@@ -314,9 +330,9 @@ pub struct Matcher {
     cfg: MatcherConfig,
     detector: models::Detector,
     lightglue: models::LightGlue,
-    /// Executors: all threads, and half of them for concurrent detections.
-    exec_full: tract_onnx::prelude::multithread::Executor,
-    exec_half: tract_onnx::prelude::multithread::Executor,
+    /// Thread pools: all threads, and half of them for concurrent detections.
+    full: models::Pool,
+    half: models::Pool,
     threads: usize,
 }
 
@@ -344,12 +360,12 @@ impl Matcher {
             .matcher_path
             .clone()
             .unwrap_or_else(|| dir.join(MATCHER_FILE));
-        let detector = models::Detector::load(&dpath, !cfg.dense_descriptors)?;
+        let detector = models::Detector::load(&dpath, cfg.detector_graph)?;
         let lightglue = models::LightGlue::load(&mpath)?;
         let threads = cfg.resolved_threads();
         Ok(Matcher {
-            exec_full: models::executor(threads)?,
-            exec_half: models::executor(threads / 2)?,
+            full: models::Pool::new(threads)?,
+            half: models::Pool::new(threads / 2)?,
             threads,
             cfg,
             detector,
@@ -366,24 +382,18 @@ impl Matcher {
         (&self.detector.origin, &self.lightglue.origin)
     }
 
-    /// Whether descriptors are computed at keypoints only (the detector graph
-    /// was recognised and split).
-    pub fn split_descriptor_head(&self) -> bool {
-        self.detector.head.is_some()
+    /// How the detector graph is evaluated (after any fallback).
+    pub fn detector_graph(&self) -> DetectorGraph {
+        self.detector.graph()
     }
 
     /// Keypoints and descriptors of an image. An image whose pixels are all
     /// equal gives no keypoints (and a `note`) without running the network.
     pub fn detect(&self, img: &RgbImage) -> Result<Features> {
-        self.detect_with(img, "image", &self.exec_full)
+        self.detect_with(img, "image", &self.full)
     }
 
-    fn detect_with(
-        &self,
-        img: &RgbImage,
-        name: &str,
-        exec: &tract_onnx::prelude::multithread::Executor,
-    ) -> Result<Features> {
+    fn detect_with(&self, img: &RgbImage, name: &str, pool: &models::Pool) -> Result<Features> {
         let (w, h) = img.dimensions();
         if w < MIN_IMAGE_PX || h < MIN_IMAGE_PX {
             return Err(Error::param(
@@ -429,41 +439,22 @@ impl Matcher {
             return Ok(feats);
         }
         let (input, hp, wp) = detect::prepare_input(img, wd, hd);
-        let out = self.detector.run(input, hp, wp, exec)?;
-        let view_err = |e: tract_onnx::prelude::TractError| Error::Model {
-            path: self.detector.path.clone(),
-            message: format!("reading an output: {e:#}"),
-        };
-        let heat = out.heatmap.to_plain_array_view::<f32>().map_err(view_err)?;
-        let heat = heat.as_slice().ok_or_else(|| Error::Model {
-            path: self.detector.path.clone(),
-            message: "heatmap is not contiguous".into(),
-        })?;
+        let out = self.detector.run(input, hp, wp, &pool.executor)?;
         let params = detect::KeypointParams {
             max_keypoints: self.cfg.max_keypoints,
             nms_radius: self.cfg.nms_radius as usize,
             score_threshold: self.cfg.score_threshold,
             border_px: self.cfg.border_px as usize,
         };
-        let peaks = detect::select_peaks(heat, wp, wd as usize, hd as usize, &params);
-        let map = out
-            .desc_map
-            .to_plain_array_view::<f32>()
-            .map_err(view_err)?;
-        let map = map.as_slice().ok_or_else(|| Error::Model {
-            path: self.detector.path.clone(),
-            message: "descriptor map is not contiguous".into(),
-        })?;
-        let mut desc = match &self.detector.head {
-            Some(head) => detect::sample_head(map, hp, wp, head, &peaks),
-            None => detect::sample_dense(map, hp, wp, &peaks),
-        };
+        let (heat, stride, peaks, mut desc) =
+            self.heat_and_descriptors(&out, hp, wp, wd, hd, &params, pool)?;
         detect::l2_normalise_rows(&mut desc, DESC_DIM);
+        let heat = &heat[..];
         feats.keypoints_det = peaks
             .iter()
             .map(|p| {
                 if self.cfg.subpixel {
-                    detect::refine_peak(heat, wp, p)
+                    detect::refine_peak(heat, stride, p)
                 } else {
                     [p.x as f32, p.y as f32]
                 }
@@ -480,13 +471,84 @@ impl Matcher {
         Ok(feats)
     }
 
+    /// Heatmap (with its row stride), selected peaks and raw descriptors from
+    /// the detector outputs, by detector mode.
+    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
+    fn heat_and_descriptors(
+        &self,
+        out: &models::DetectorOutput,
+        hp: usize,
+        wp: usize,
+        wd: u32,
+        hd: u32,
+        params: &detect::KeypointParams,
+        pool: &models::Pool,
+    ) -> Result<(Vec<f32>, usize, Vec<detect::Peak>, Vec<f32>)> {
+        let path = &self.detector.path;
+        let slice = |t: &tract_onnx::prelude::Tensor| -> Result<Vec<f32>> {
+            let v = t.to_plain_array_view::<f32>().map_err(|e| Error::Model {
+                path: path.clone(),
+                message: format!("reading an output: {e:#}"),
+            })?;
+            Ok(v.iter().copied().collect())
+        };
+        let (wd, hd) = (wd as usize, hd as usize);
+        match &self.detector.mode {
+            models::DetectorMode::Fused(tail) => {
+                // Keep the outputs borrowed: U and S are large.
+                let err = |e: tract_onnx::prelude::TractError| Error::Model {
+                    path: path.clone(),
+                    message: format!("reading an output: {e:#}"),
+                };
+                let up = out.first.to_plain_array_view::<f32>().map_err(err)?;
+                let skip = out.second.to_plain_array_view::<f32>().map_err(err)?;
+                let (Some(up), Some(skip)) = (up.as_slice(), skip.as_slice()) else {
+                    return Err(Error::Model {
+                        path: path.clone(),
+                        message: "detector outputs are not contiguous".into(),
+                    });
+                };
+                let inp = tail::TailInput { up, skip, hp, wp };
+                let st = tail.stats(&inp, pool.rayon.as_deref());
+                let heat = tail.heatmap(&inp, &st, hd, wd, pool.rayon.as_deref());
+                let peaks = detect::select_peaks(&heat, wd, wd, hd, params);
+                let desc = tail.descriptors(&inp, &st, &peaks);
+                Ok((heat, wd, peaks, desc))
+            }
+            mode => {
+                let heat = slice(&out.first)?;
+                let peaks = detect::select_peaks(&heat, wp, wd, hd, params);
+                let map = out
+                    .second
+                    .to_plain_array_view::<f32>()
+                    .map_err(|e| Error::Model {
+                        path: path.clone(),
+                        message: format!("reading an output: {e:#}"),
+                    })?;
+                let Some(map) = map.as_slice() else {
+                    return Err(Error::Model {
+                        path: path.clone(),
+                        message: "descriptor map is not contiguous".into(),
+                    });
+                };
+                let desc = match mode {
+                    models::DetectorMode::SplitHead(head) => {
+                        detect::sample_head(map, hp, wp, head, &peaks)
+                    }
+                    _ => detect::sample_dense(map, hp, wp, &peaks),
+                };
+                Ok((heat, wp, peaks, desc))
+            }
+        }
+    }
+
     /// Detects the render and the photo, concurrently when configured and
     /// there are at least two threads.
     pub fn detect_pair(&self, render: &RgbImage, photo: &RgbImage) -> Result<(Features, Features)> {
         if self.cfg.parallel_detect && self.threads >= 2 {
             let (r, p) = std::thread::scope(|s| {
-                let r = s.spawn(|| self.detect_with(render, "render", &self.exec_half));
-                let p = self.detect_with(photo, "photo", &self.exec_half);
+                let r = s.spawn(|| self.detect_with(render, "render", &self.half));
+                let p = self.detect_with(photo, "photo", &self.half);
                 (r.join(), p)
             });
             let r = r.map_err(|_| Error::Model {
@@ -496,8 +558,8 @@ impl Matcher {
             Ok((r?, p?))
         } else {
             Ok((
-                self.detect_with(render, "render", &self.exec_full)?,
-                self.detect_with(photo, "photo", &self.exec_full)?,
+                self.detect_with(render, "render", &self.full)?,
+                self.detect_with(photo, "photo", &self.full)?,
             ))
         }
     }
@@ -514,9 +576,13 @@ impl Matcher {
             detect::normalise_keypoints(&f0.keypoints_det, f0.detector_size.0, f0.detector_size.1);
         let k1 =
             detect::normalise_keypoints(&f1.keypoints_det, f1.detector_size.0, f1.detector_size.1);
-        let out =
-            self.lightglue
-                .run(&k0, &f0.descriptors, &k1, &f1.descriptors, &self.exec_full)?;
+        let out = self.lightglue.run(
+            &k0,
+            &f0.descriptors,
+            &k1,
+            &f1.descriptors,
+            &self.full.executor,
+        )?;
         Ok(out
             .matches0
             .iter()
@@ -569,7 +635,7 @@ impl Matcher {
     ) -> Result<(Vec<i64>, Vec<f32>, Vec<f32>)> {
         let o = self
             .lightglue
-            .run(kpts0, desc0, kpts1, desc1, &self.exec_full)?;
+            .run(kpts0, desc0, kpts1, desc1, &self.full.executor)?;
         Ok((o.matches0, o.mscores0, o.scores))
     }
 
@@ -579,17 +645,27 @@ impl Matcher {
     pub fn profile(&self, img: &RgbImage, f0: &Features, f1: &Features) -> Result<String> {
         let (wd, hd) = img.dimensions();
         let (input, hp, wp) = detect::prepare_input(img, wd, hd);
-        let det = self.detector.profile(&input, hp, wp, &self.exec_full)?;
+        let det = self.detector.profile(&input, hp, wp, &self.full.executor)?;
+        let t = Instant::now();
+        let n = self.detect(img)?.len();
+        let det = format!(
+            "{det}whole detect() incl. Rust tail, NMS, descriptors: {:.3} s wall ({n} keypoints)\n",
+            t.elapsed().as_secs_f64()
+        );
         let k0 =
             detect::normalise_keypoints(&f0.keypoints_det, f0.detector_size.0, f0.detector_size.1);
         let k1 =
             detect::normalise_keypoints(&f1.keypoints_det, f1.detector_size.0, f1.detector_size.1);
-        let lg =
-            self.lightglue
-                .profile(&k0, &f0.descriptors, &k1, &f1.descriptors, &self.exec_full)?;
+        let lg = self.lightglue.profile(
+            &k0,
+            &f0.descriptors,
+            &k1,
+            &f1.descriptors,
+            &self.full.executor,
+        )?;
         Ok(format!(
-            "detector {wd}x{hd} (split head: {}):\n{det}LightGlue N={} M={}:\n{lg}",
-            self.detector.head.is_some(),
+            "detector {wd}x{hd} ({:?}):\n{det}LightGlue N={} M={}:\n{lg}",
+            self.detector.graph(),
             f0.len(),
             f1.len()
         ))
@@ -601,20 +677,17 @@ impl Matcher {
     pub fn heatmap_raw(&self, img: &RgbImage) -> Result<Vec<f32>> {
         let (wd, hd) = img.dimensions();
         let (input, hp, wp) = detect::prepare_input(img, wd, hd);
-        let out = self.detector.run(input, hp, wp, &self.exec_full)?;
-        let heat = out
-            .heatmap
-            .to_plain_array_view::<f32>()
-            .map_err(|e| Error::Model {
-                path: self.detector.path.clone(),
-                message: format!("{e:#}"),
-            })?;
-        let mut v = Vec::with_capacity((wd * hd) as usize);
-        for y in 0..hd as usize {
-            for x in 0..wd as usize {
-                v.push(heat[[0, 0, y, x]]);
-            }
-        }
-        Ok(v)
+        let out = self.detector.run(input, hp, wp, &self.full.executor)?;
+        let params = detect::KeypointParams {
+            max_keypoints: 1,
+            nms_radius: 2,
+            score_threshold: f32::INFINITY,
+            border_px: 2,
+        };
+        let (heat, stride, _, _) =
+            self.heat_and_descriptors(&out, hp, wp, wd, hd, &params, &self.full)?;
+        Ok((0..hd as usize)
+            .flat_map(|y| heat[y * stride..y * stride + wd as usize].iter().copied())
+            .collect())
     }
 }

@@ -22,6 +22,7 @@ use sha2::{Digest, Sha256};
 use tract_onnx::pb;
 use tract_onnx::prelude::*;
 
+use super::tail::FusedTail;
 use crate::error::{Error, Result};
 
 /// File name of the default detector (DISK, dense outputs).
@@ -290,47 +291,77 @@ pub(crate) struct DescriptorHead {
     pub kernel: usize,
 }
 
+/// How the detector graph is run (see [`super::DetectorGraph`]).
+pub(crate) enum DetectorMode {
+    /// The graph as in the file: dense heatmap and descriptors.
+    Dense,
+    /// Last convolution cut to its heatmap channel; the graph also outputs
+    /// that convolution's input; descriptors from [`DescriptorHead`].
+    SplitHead(DescriptorHead),
+    /// The graph stops before the last U-Net level, which
+    /// [`FusedTail`] evaluates.
+    Fused(FusedTail),
+}
+
 /// A loaded detector: the (possibly rewritten) graph and one optimised plan
 /// per padded input size.
 pub(crate) struct Detector {
     pub path: PathBuf,
     pub origin: ModelOrigin,
     proto: pb::ModelProto,
-    /// `Some` when the descriptor head was split off the graph.
-    pub head: Option<DescriptorHead>,
+    pub mode: DetectorMode,
     plans: Mutex<HashMap<(usize, usize), Arc<TypedRunnableModel>>>,
 }
 
-/// Raw detector outputs for one padded image of `hp × wp` pixels.
+/// Raw detector outputs for one padded image of `hp × wp` pixels, by mode:
+/// Dense: heatmap `[1,1,hp,wp]`, descriptors `[1,128,hp,wp]`; SplitHead:
+/// heatmap, head input `[1,C,hp,wp]`; Fused: `U` `[1,Cu,hp/2,wp/2]`, `S`
+/// `[1,Cs,hp,wp]`.
 pub(crate) struct DetectorOutput {
-    /// `[hp · wp]` row-major heatmap logits.
-    pub heatmap: Tensor,
-    /// `[C, hp, wp]`: the feature map feeding the descriptor head (split
-    /// graph) or the 128 dense descriptor channels (unsplit graph).
-    pub desc_map: Tensor,
+    pub first: Tensor,
+    pub second: Tensor,
 }
 
 /// Plans kept per detector (one per padded image size).
 const MAX_CACHED_PLANS: usize = 8;
 
 impl Detector {
-    pub fn load(path: &Path, split_head: bool) -> Result<Detector> {
+    /// Loads and verifies the file, then rewrites the graph for `want`
+    /// (falling back to the next simpler mode when the graph is not shaped
+    /// as expected: Fused → SplitHead → Dense).
+    pub fn load(path: &Path, want: super::DetectorGraph) -> Result<Detector> {
+        use super::DetectorGraph as G;
         let (proto, origin) = read_and_verify(path, &DETECTOR_SIGNATURE)?;
-        let (proto, head) = if split_head {
-            match split_descriptor_head(&proto) {
-                Some((p, h)) => (p, Some(h)),
-                None => (proto, None),
-            }
-        } else {
-            (proto, None)
+        let fused = match want {
+            G::Fused => split_tail(&proto),
+            _ => None,
+        };
+        let (proto, mode) = match fused {
+            Some((p, t)) => (p, DetectorMode::Fused(t)),
+            None => match want {
+                G::Fused | G::SplitHead => match split_descriptor_head(&proto) {
+                    Some((p, h)) => (p, DetectorMode::SplitHead(h)),
+                    None => (proto, DetectorMode::Dense),
+                },
+                G::Dense => (proto, DetectorMode::Dense),
+            },
         };
         Ok(Detector {
             path: path.to_path_buf(),
             origin,
             proto,
-            head,
+            mode,
             plans: Mutex::new(HashMap::new()),
         })
+    }
+
+    /// Which graph is run.
+    pub fn graph(&self) -> super::DetectorGraph {
+        match self.mode {
+            DetectorMode::Dense => super::DetectorGraph::Dense,
+            DetectorMode::SplitHead(_) => super::DetectorGraph::SplitHead,
+            DetectorMode::Fused(_) => super::DetectorGraph::Fused,
+        }
     }
 
     /// The optimised plan for a padded input of `hp × wp` pixels (built on
@@ -384,24 +415,27 @@ impl Detector {
                 "the detector did not return 2 outputs",
             ));
         }
-        let desc_map = out.remove(1).into_tensor();
-        let heatmap = out.remove(0).into_tensor();
-        let hs = heatmap.shape();
-        let ds = desc_map.shape();
-        if hs != [1, 1, hp, wp] || ds.len() != 4 || ds[0] != 1 || ds[2] != hp || ds[3] != wp {
+        let second = out.remove(1).into_tensor();
+        let first = out.remove(0).into_tensor();
+        let (a, b) = (first.shape(), second.shape());
+        let want: ([usize; 4], [usize; 4]) = match &self.mode {
+            DetectorMode::Dense => ([1, 1, hp, wp], [1, DESC_DIM, hp, wp]),
+            DetectorMode::SplitHead(h) => ([1, 1, hp, wp], [1, h.in_channels, hp, wp]),
+            DetectorMode::Fused(t) => (
+                [1, t.up_channels, hp / 2, wp / 2],
+                [1, t.skip_channels, hp, wp],
+            ),
+        };
+        if a != want.0 || b != want.1 {
             return Err(model_err(
                 &self.path,
-                format!("unexpected output shapes {hs:?} and {ds:?} for a {wp}x{hp} input"),
+                format!(
+                    "unexpected output shapes {a:?} and {b:?} for a {wp}x{hp} input (expected {:?} and {:?})",
+                    want.0, want.1
+                ),
             ));
         }
-        let want_c = self.head.as_ref().map_or(DESC_DIM, |h| h.in_channels);
-        if ds[1] != want_c {
-            return Err(model_err(
-                &self.path,
-                format!("descriptor map has {} channels, expected {want_c}", ds[1]),
-            ));
-        }
-        Ok(DetectorOutput { heatmap, desc_map })
+        Ok(DetectorOutput { first, second })
     }
 
     /// Per-op timing of one run (see [`profile_plan`]).
@@ -592,17 +626,32 @@ pub(crate) fn profile_plan(
     Ok(out)
 }
 
-/// Builds a thread pool for tract's matrix products (`threads` ≤ 1: none).
-pub(crate) fn executor(threads: usize) -> Result<multithread::Executor> {
-    if threads <= 1 {
-        return Ok(multithread::Executor::SingleThread);
+/// A thread pool shared by tract's matrix products and the Rust-side
+/// detector tail (`rayon: None` and a single-thread executor for 1 thread).
+pub(crate) struct Pool {
+    pub executor: multithread::Executor,
+    pub rayon: Option<Arc<rayon::ThreadPool>>,
+}
+
+impl Pool {
+    pub fn new(threads: usize) -> Result<Pool> {
+        if threads <= 1 {
+            return Ok(Pool {
+                executor: multithread::Executor::SingleThread,
+                rayon: None,
+            });
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("issgeo-matcher-{i}"))
+            .build()
+            .map(Arc::new)
+            .map_err(|e| Error::param("threads", format!("cannot start {threads} threads: {e}")))?;
+        Ok(Pool {
+            executor: multithread::Executor::MultiThread(pool.clone()),
+            rayon: Some(pool),
+        })
     }
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .thread_name(|i| format!("issgeo-matcher-{i}"))
-        .build()
-        .map(|p| multithread::Executor::MultiThread(Arc::new(p)))
-        .map_err(|e| Error::param("threads", format!("cannot start {threads} threads: {e}")))
 }
 
 // ---------------------------------------------------------------------------
@@ -691,12 +740,24 @@ fn float_tensor(name: &str, dims: Vec<i64>, values: &[f32]) -> pb::TensorProto {
     }
 }
 
-/// Rewrites the DISK graph so that its last convolution computes only the
-/// heatmap channel and the graph outputs that convolution's input instead of
-/// the dense descriptors. `None` when the graph is not shaped as expected
-/// (the caller then runs the graph unchanged).
-fn split_descriptor_head(proto: &pb::ModelProto) -> Option<(pb::ModelProto, DescriptorHead)> {
-    let g = proto.graph.as_ref()?;
+/// The last convolution of DISK and the two slices that split its output.
+struct HeadInfo {
+    conv_ix: usize,
+    heat_ix: usize,
+    desc_ix: usize,
+    /// Input channels, kernel size.
+    cin: i64,
+    k: i64,
+    /// Heatmap channel weights `[cin·k·k]` and bias.
+    heat_w: Vec<f32>,
+    heat_b: f32,
+    head: DescriptorHead,
+}
+
+/// Finds the convolution producing both `heatmap` and `descriptors`
+/// (through `Slice`s on the channel axis): stride 1, dilation 1, group 1,
+/// "same" padding, odd square kernel.
+fn analyse_head(g: &pb::GraphProto) -> Option<HeadInfo> {
     let producer = |name: &str| {
         g.node
             .iter()
@@ -729,7 +790,6 @@ fn split_descriptor_head(proto: &pb::ModelProto) -> Option<(pb::ModelProto, Desc
         return None;
     }
     let k = kh;
-    // Only the plain stride-1, dilation-1, "same" padding convolution is handled.
     let ints_all =
         |name: &str, v: i64| attr(conv, name).is_none_or(|a| a.ints.iter().all(|&x| x == v));
     let group_ok = attr(conv, "group").is_none_or(|a| a.i == 1);
@@ -750,43 +810,228 @@ fn split_descriptor_head(proto: &pb::ModelProto) -> Option<(pb::ModelProto, Desc
     }
     let per_out = (cin * k * k) as usize;
     let rows = |a: i64, z: i64| w[a as usize * per_out..z as usize * per_out].to_vec();
-    let head = DescriptorHead {
-        weights: rows(d0, d1),
-        bias: b[d0 as usize..d1 as usize].to_vec(),
-        in_channels: cin as usize,
-        kernel: k as usize,
-    };
+    Some(HeadInfo {
+        conv_ix,
+        heat_ix,
+        desc_ix,
+        cin,
+        k,
+        heat_w: rows(h0, h1),
+        heat_b: b[h0 as usize],
+        head: DescriptorHead {
+            weights: rows(d0, d1),
+            bias: b[d0 as usize..d1 as usize].to_vec(),
+            in_channels: cin as usize,
+            kernel: k as usize,
+        },
+    })
+}
 
+/// A float tensor value info without shape (tract infers it).
+fn float_output(name: &str) -> pb::ValueInfoProto {
+    pb::ValueInfoProto {
+        name: name.to_string(),
+        r#type: Some(pb::TypeProto {
+            denotation: String::new(),
+            value: Some(pb::type_proto::Value::TensorType(pb::type_proto::Tensor {
+                elem_type: ONNX_FLOAT,
+                shape: None,
+            })),
+        }),
+        doc_string: String::new(),
+    }
+}
+
+/// Drops the nodes that no graph output depends on.
+fn prune(g: &mut pb::GraphProto) {
+    let mut needed: std::collections::HashSet<String> =
+        g.output.iter().map(|o| o.name.clone()).collect();
+    let mut keep = vec![false; g.node.len()];
+    // Nodes are topologically sorted in ONNX: one backward sweep suffices.
+    for (i, n) in g.node.iter().enumerate().rev() {
+        if n.output.iter().any(|o| needed.contains(o)) {
+            keep[i] = true;
+            needed.extend(n.input.iter().filter(|s| !s.is_empty()).cloned());
+        }
+    }
+    let mut it = keep.iter();
+    g.node.retain(|_| *it.next().unwrap_or(&false));
+    let inits: std::collections::HashSet<String> =
+        g.initializer.iter().map(|t| t.name.clone()).collect();
+    g.initializer.retain(|t| needed.contains(&t.name));
+    // Old IR versions also list initialisers among the inputs.
+    g.input
+        .retain(|v| needed.contains(&v.name) || !inits.contains(&v.name));
+}
+
+/// Rewrites the DISK graph so that its last convolution computes only the
+/// heatmap channel and the graph outputs that convolution's input instead of
+/// the dense descriptors. `None` when the graph is not shaped as expected
+/// (the caller then runs the graph unchanged).
+fn split_descriptor_head(proto: &pb::ModelProto) -> Option<(pb::ModelProto, DescriptorHead)> {
+    let info = analyse_head(proto.graph.as_ref()?)?;
     let mut new = proto.clone();
     let g = new.graph.as_mut()?;
-    let features = g.node[conv_ix].input[0].clone();
+    let features = g.node[info.conv_ix].input[0].clone();
     let wname = "issgeo_heatmap_weight";
     let bname = "issgeo_heatmap_bias";
+    g.initializer.push(float_tensor(
+        wname,
+        vec![1, info.cin, info.k, info.k],
+        &info.heat_w,
+    ));
     g.initializer
-        .push(float_tensor(wname, vec![1, cin, k, k], &rows(h0, h1)));
-    g.initializer
-        .push(float_tensor(bname, vec![1], &b[h0 as usize..h1 as usize]));
+        .push(float_tensor(bname, vec![1], &[info.heat_b]));
     {
-        let conv = &mut g.node[conv_ix];
+        let conv = &mut g.node[info.conv_ix];
         conv.input[1] = wname.to_string();
         conv.input[2] = bname.to_string();
         conv.output[0] = "heatmap".to_string();
     }
-    let (first, second) = (heat_ix.max(desc_ix), heat_ix.min(desc_ix));
+    let (first, second) = (
+        info.heat_ix.max(info.desc_ix),
+        info.heat_ix.min(info.desc_ix),
+    );
     g.node.remove(first);
     g.node.remove(second);
-    let heat_info = g.output.iter().find(|o| o.name == "heatmap")?.clone();
-    let mut feat_info = g.output.iter().find(|o| o.name == "descriptors")?.clone();
-    feat_info.name = features;
-    if let Some(pb::type_proto::Value::TensorType(t)) =
-        feat_info.r#type.as_mut().and_then(|t| t.value.as_mut())
-    {
-        if let Some(d) = t.shape.as_mut().and_then(|s| s.dim.get_mut(1)) {
-            d.value = Some(pb::tensor_shape_proto::dimension::Value::DimValue(cin));
-        }
+    g.output = vec![float_output("heatmap"), float_output(&features)];
+    prune(g);
+    Some((new, info.head))
+}
+
+/// One float scalar held by a `Constant` node or an initialiser.
+fn const_f32_scalar(g: &pb::GraphProto, name: &str) -> Option<f32> {
+    let t = g
+        .node
+        .iter()
+        .find(|n| n.op_type == "Constant" && n.output.first().is_some_and(|o| o == name))
+        .and_then(|n| n.attribute.iter().find(|a| a.name == "value"))
+        .and_then(|a| a.t.as_ref())
+        .or_else(|| g.initializer.iter().find(|t| t.name == name))?;
+    if t.data_type != ONNX_FLOAT {
+        return None;
     }
-    g.output = vec![heat_info, feat_info];
-    Some((new, head))
+    match (t.float_data.as_slice(), t.raw_data.as_slice()) {
+        ([v], _) => Some(*v),
+        ([], [a, b, c, d]) => Some(f32::from_le_bytes([*a, *b, *c, *d])),
+        _ => None,
+    }
+}
+
+/// A float list held by a `Constant` node or an initialiser.
+fn const_f32(g: &pb::GraphProto, name: &str) -> Option<Vec<f32>> {
+    let t = g
+        .node
+        .iter()
+        .find(|n| n.op_type == "Constant" && n.output.first().is_some_and(|o| o == name))
+        .and_then(|n| n.attribute.iter().find(|a| a.name == "value"))
+        .and_then(|a| a.t.as_ref())
+        .or_else(|| g.initializer.iter().find(|t| t.name == name))?;
+    if t.data_type != ONNX_FLOAT {
+        return None;
+    }
+    if !t.float_data.is_empty() {
+        return Some(t.float_data.clone());
+    }
+    (t.raw_data.len() % 4 == 0).then(|| {
+        t.raw_data
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
+    })
+}
+
+/// Cuts the DISK graph before its last U-Net level
+/// (`Concat(Resize×2(U), S)` → InstanceNorm → PReLU → last Conv), which
+/// [`FusedTail`] evaluates instead; the graph then outputs `U` and `S`.
+/// `None` when any part of that chain is not as expected.
+fn split_tail(proto: &pb::ModelProto) -> Option<(pb::ModelProto, FusedTail)> {
+    let g = proto.graph.as_ref()?;
+    let info = analyse_head(g)?;
+    let node_of = |name: &str| g.node.iter().find(|n| n.output.iter().any(|o| o == name));
+    let op = |name: &str, kind: &str| node_of(name).filter(|n| n.op_type == kind);
+    let conv = &g.node[info.conv_ix];
+    let prelu = op(&conv.input[0], "PRelu")?;
+    let slope = initialiser_f32(g, prelu.input.get(1)?)?.0;
+    let div = op(&prelu.input[0], "Div")?;
+    let sub = op(&div.input[0], "Sub")?;
+    let sqrt = op(div.input.get(1)?, "Sqrt")?;
+    let add = op(&sqrt.input[0], "Add")?;
+    let (var_name, eps) = match (
+        const_f32_scalar(g, &add.input[1]),
+        const_f32_scalar(g, &add.input[0]),
+    ) {
+        (Some(e), _) => (&add.input[0], e),
+        (None, Some(e)) => (&add.input[1], e),
+        _ => return None,
+    };
+    let x_name = &sub.input[0];
+    // Instance statistics: a mean over one spatial axis, then the other.
+    let two_stage_mean = |out: &str| -> Option<String> {
+        let outer = op(out, "ReduceMean")?;
+        let inner = op(&outer.input[0], "ReduceMean")?;
+        let axes = |n: &pb::NodeProto| attr(n, "axes").map(|a| a.ints.clone());
+        let keep = |n: &pb::NodeProto| attr(n, "keepdims").is_none_or(|a| a.i == 1);
+        let (ao, ai) = (axes(outer)?, axes(inner)?);
+        let spatial = matches!(
+            (ao.as_slice(), ai.as_slice()),
+            ([2], [3]) | ([3], [2]) | ([2, 3], _)
+        );
+        (spatial && keep(outer) && keep(inner) && inner.input.len() == 1)
+            .then(|| inner.input[0].clone())
+    };
+    if two_stage_mean(sub.input.get(1)?)? != *x_name {
+        return None;
+    }
+    let sq = op(&two_stage_mean(var_name)?, "Mul")?;
+    if sq.input != [sub.output[0].clone(), sub.output[0].clone()] {
+        return None;
+    }
+    let concat = op(x_name, "Concat")?;
+    if attr(concat, "axis").map(|a| a.i) != Some(1) || concat.input.len() != 2 {
+        return None;
+    }
+    let resize_pos = concat
+        .input
+        .iter()
+        .position(|i| op(i, "Resize").is_some())?;
+    let resize = op(&concat.input[resize_pos], "Resize")?;
+    let skip_name = concat.input[1 - resize_pos].clone();
+    let up_name = resize.input.first()?.clone();
+    let s_attr = |n: &str| attr(resize, n).map(|a| a.s.clone());
+    let mode_ok = s_attr("mode").as_deref() == Some(b"linear");
+    let coord_ok = s_attr("coordinate_transformation_mode").is_none_or(|m| m == b"half_pixel");
+    let plain = attr(resize, "antialias").is_none_or(|a| a.i == 0)
+        && attr(resize, "exclude_outside").is_none_or(|a| a.i == 0);
+    let scales = resize.input.get(2).and_then(|n| const_f32(g, n));
+    if !(mode_ok && coord_ok && plain && scales.as_deref() == Some(&[1.0, 1.0, 2.0, 2.0][..])) {
+        return None;
+    }
+    // Channel counts from the convolutions that produce U and S.
+    let out_channels = |name: &str| -> Option<usize> {
+        let n = op(name, "Conv")?;
+        Some(initialiser_f32(g, n.input.get(1)?)?.1.first().copied()? as usize)
+    };
+    let (up_channels, skip_channels) = (out_channels(&up_name)?, out_channels(&skip_name)?);
+    let c = info.cin as usize;
+    if up_channels + skip_channels != c || slope.len() != c {
+        return None;
+    }
+    let tail = FusedTail {
+        up_channels,
+        skip_channels,
+        up_first: resize_pos == 0,
+        eps,
+        slope,
+        heat_weights: info.heat_w,
+        heat_bias: info.heat_b,
+        head: info.head,
+    };
+    let mut new = proto.clone();
+    let g = new.graph.as_mut()?;
+    g.output = vec![float_output(&up_name), float_output(&skip_name)];
+    prune(g);
+    Some((new, tail))
 }
 
 #[cfg(test)]
@@ -823,5 +1068,23 @@ mod tests {
         assert_eq!(g.output.len(), 2);
         assert_eq!(g.output[0].name, "heatmap");
         assert!(g.node.iter().all(|n| n.op_type != "Slice"));
+    }
+
+    #[test]
+    fn detector_graph_is_cut_before_the_last_level() {
+        let (proto, _) =
+            read_and_verify(&repo_models().join(DETECTOR_FILE), &DETECTOR_SIGNATURE).unwrap();
+        let (new, tail) = split_tail(&proto).expect("DISK last level not recognised");
+        assert_eq!(
+            (tail.up_channels, tail.skip_channels, tail.up_first),
+            (64, 16, true)
+        );
+        assert_eq!(tail.slope.len(), 80);
+        assert!(tail.eps > 0.0 && tail.eps < 1e-3, "eps {}", tail.eps);
+        let g = new.graph.unwrap();
+        // The 129-channel convolution and the full-resolution Resize are gone.
+        assert_eq!(g.node.iter().filter(|n| n.op_type == "Resize").count(), 3);
+        assert_eq!(g.node.iter().filter(|n| n.op_type == "Conv").count(), 8);
+        assert!(g.initializer.iter().all(|t| t.dims.first() != Some(&129)));
     }
 }

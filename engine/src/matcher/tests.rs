@@ -104,7 +104,7 @@ fn matcher() -> &'static Matcher {
 /// The DISK heatmap, the top-1024 keypoint set and their descriptors at 640²
 /// match onnxruntime's within the tolerances of ../shared/models/README.md
 /// (heatmap ≤ 1e-2 abs, same keypoints, descriptor cosine ≥ 0.99999), for
-/// both the split descriptor head (default) and the dense graph.
+/// each of the three ways of evaluating the graph.
 #[test]
 fn disk_reproduces_the_reference_at_640() {
     let img = load_png(&repo_data("matcher/ref/test_640.png"));
@@ -114,14 +114,18 @@ fn disk_reproduces_the_reference_at_640() {
     let ref_kp = reference("disk_640_top1024_kpts_xy.npy").i32();
     let ref_desc = reference("disk_640_top1024_desc_l2.npy").f32();
 
-    for dense in [false, true] {
+    for graph in [
+        DetectorGraph::Fused,
+        DetectorGraph::SplitHead,
+        DetectorGraph::Dense,
+    ] {
         let cfg = MatcherConfig {
             subpixel: false,
-            dense_descriptors: dense,
+            detector_graph: graph,
             ..native_cfg()
         };
         let m = Matcher::new(cfg).unwrap();
-        assert_eq!(m.split_descriptor_head(), !dense);
+        assert_eq!(m.detector_graph(), graph);
         let heat = m.heatmap_raw(&img).unwrap();
         let max_diff = heat
             .iter()
@@ -130,7 +134,7 @@ fn disk_reproduces_the_reference_at_640() {
             .fold(0f32, f32::max);
         assert!(
             max_diff <= 1e-2,
-            "dense={dense}: heatmap max abs diff {max_diff}"
+            "graph={graph:?}: heatmap max abs diff {max_diff}"
         );
 
         let f = m.detect(&img).unwrap();
@@ -145,7 +149,7 @@ fn disk_reproduces_the_reference_at_640() {
         let mut min_cos = 1f32;
         for (r, want) in ref_kp.chunks_exact(2).enumerate() {
             let Ok(pos) = ours.binary_search_by(|o| (o.0, o.1).cmp(&(want[0], want[1]))) else {
-                panic!("dense={dense}: reference keypoint {want:?} not detected");
+                panic!("graph={graph:?}: reference keypoint {want:?} not detected");
             };
             let i = ours[pos].2;
             let cos: f32 = f
@@ -158,10 +162,10 @@ fn disk_reproduces_the_reference_at_640() {
         }
         assert!(
             min_cos >= 0.99999,
-            "dense={dense}: min descriptor cosine {min_cos}"
+            "graph={graph:?}: min descriptor cosine {min_cos}"
         );
         eprintln!(
-            "DISK 640 dense={dense}: heatmap max diff {max_diff:.2e}, min cosine {min_cos:.7}"
+            "DISK 640 graph={graph:?}: heatmap max diff {max_diff:.2e}, min cosine {min_cos:.7}"
         );
     }
 }
