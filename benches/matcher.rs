@@ -11,7 +11,8 @@
 //! and for LightGlue the top-N DISK keypoints of the 1024² image and of a
 //! copy rotated by 8° (integer keypoints, as bench_ort.py computes them).
 //! `ISSGEO_BENCH_THREADS` (default 1) sets the thread count;
-//! `ISSGEO_PROFILE=1` prints tract per-op timings first.
+//! `ISSGEO_PROFILE=1` prints tract per-op timings first;
+//! `ISSGEO_BENCH_LIGHTGLUE=<file>` times another LightGlue file.
 
 use std::time::Duration;
 
@@ -74,6 +75,7 @@ fn bench(c: &mut Criterion) {
         max_keypoints: 2048,
         subpixel: false,
         threads: threads(),
+        matcher_path: std::env::var_os("ISSGEO_BENCH_LIGHTGLUE").map(Into::into),
         ..MatcherConfig::default()
     };
     let m = Matcher::new(cfg.clone()).expect("models");

@@ -100,9 +100,14 @@ impl FusedTail {
         for ((v, p), q) in vrow.iter_mut().zip(u0).zip(u1) {
             *v = a0 * p + a1 * q;
         }
-        for (x, o) in out.iter_mut().enumerate() {
-            let (j0, b0, j1, b1) = taps(x, w2);
-            *o = b0 * vrow[j0] + b1 * vrow[j1];
+        // Horizontal ×2 in pairs: out[2j] = ¼·v[j−1] + ¾·v[j],
+        // out[2j+1] = ¾·v[j] + ¼·v[j+1], edges clamped.
+        for (j, pair) in out.chunks_exact_mut(2).enumerate() {
+            let v = vrow[j];
+            let left = vrow[j.saturating_sub(1)];
+            let right = vrow[(j + 1).min(w2 - 1)];
+            pair[0] = 0.25 * left + 0.75 * v;
+            pair[1] = 0.75 * v + 0.25 * right;
         }
     }
 
@@ -115,11 +120,25 @@ impl FusedTail {
             let (mut s, mut s2) = (0f64, 0f64);
             for r in 0..inp.hp {
                 self.raw_row(inp, c, r, &mut row, &mut vrow);
+                // Eight independent f32 lanes per row (vectorisable), rows
+                // accumulated in f64.
+                let (mut a, mut a2) = ([0f32; 8], [0f32; 8]);
+                let chunks = row.chunks_exact(8);
+                let rest = chunks.remainder();
+                for ch in chunks {
+                    for l in 0..8 {
+                        a[l] += ch[l];
+                        a2[l] += ch[l] * ch[l];
+                    }
+                }
                 let (mut rs, mut rs2) = (0f64, 0f64);
-                for &v in &row {
-                    let v = f64::from(v);
-                    rs += v;
-                    rs2 += v * v;
+                for l in 0..8 {
+                    rs += f64::from(a[l]);
+                    rs2 += f64::from(a2[l]);
+                }
+                for &v in rest {
+                    rs += f64::from(v);
+                    rs2 += f64::from(v) * f64::from(v);
                 }
                 s += rs;
                 s2 += rs2;
@@ -218,7 +237,8 @@ impl FusedTail {
     }
 
     /// Normalised, activated feature of channel `c` at `(r, x)` of the padded
-    /// map (zero outside it).
+    /// map (zero outside it): the reference the fast paths are tested against.
+    #[cfg(test)]
     fn feature_at(&self, inp: &TailInput, st: &Stats, c: usize, r: isize, x: isize) -> f32 {
         let (hp, wp) = (inp.hp as isize, inp.wp as isize);
         if r < 0 || x < 0 || r >= hp || x >= wp {
@@ -242,18 +262,47 @@ impl FusedTail {
     /// Descriptors (`[n · DESC_DIM]`, not normalised) at the peaks.
     pub fn descriptors(&self, inp: &TailInput, st: &Stats, peaks: &[Peak]) -> Vec<f32> {
         let (c_all, k) = (self.channels(), self.head.kernel);
-        let pad = (k / 2) as isize;
+        let pad = k / 2;
         let taps_n = c_all * k * k;
+        let (h2, w2) = (inp.hp / 2, inp.wp / 2);
         let mut patches = vec![0f32; peaks.len() * taps_n];
         for (pk, dst) in peaks.iter().zip(patches.chunks_mut(taps_n)) {
+            // Rows/columns of the window inside the padded map, with their
+            // upsampling taps (computed once for all channels).
+            let rows: Vec<Option<(usize, (usize, f32, usize, f32))>> = (0..k)
+                .map(|ky| {
+                    (pk.y + ky)
+                        .checked_sub(pad)
+                        .filter(|r| *r < inp.hp)
+                        .map(|r| (r, taps(r, h2)))
+                })
+                .collect();
+            let cols: Vec<Option<(usize, (usize, f32, usize, f32))>> = (0..k)
+                .map(|kx| {
+                    (pk.x + kx)
+                        .checked_sub(pad)
+                        .filter(|x| *x < inp.wp)
+                        .map(|x| (x, taps(x, w2)))
+                })
+                .collect();
             for c in 0..c_all {
-                for ky in 0..k {
-                    for kx in 0..k {
-                        let (r, x) = (
-                            pk.y as isize + ky as isize - pad,
-                            pk.x as isize + kx as isize - pad,
-                        );
-                        dst[(c * k + ky) * k + kx] = self.feature_at(inp, st, c, r, x);
+                let (is_up, i) = self.source(c);
+                for (ky, row) in rows.iter().enumerate() {
+                    let Some((r, (r0, a0, r1, a1))) = *row else {
+                        continue;
+                    };
+                    for (kx, col) in cols.iter().enumerate() {
+                        let Some((x, (j0, b0, j1, b1))) = *col else {
+                            continue;
+                        };
+                        let v = if is_up {
+                            let p = &inp.up[i * h2 * w2..];
+                            let at = |rr: usize| b0 * p[rr * w2 + j0] + b1 * p[rr * w2 + j1];
+                            a0 * at(r0) + a1 * at(r1)
+                        } else {
+                            inp.skip[(i * inp.hp + r) * inp.wp + x]
+                        };
+                        dst[(c * k + ky) * k + kx] = self.activate(c, st, v);
                     }
                 }
             }
@@ -354,6 +403,46 @@ mod tests {
                 }
                 let got = f64::from(heat[y * wd + x]);
                 assert!((got - want).abs() < 1e-4, "({x},{y}): {got} vs {want}");
+            }
+        }
+        // Descriptors at an interior and a corner peak.
+        let peaks = [
+            Peak {
+                x: 6,
+                y: 9,
+                score: 1.0,
+            },
+            Peak {
+                x: 0,
+                y: 15,
+                score: 1.0,
+            },
+        ];
+        let d = tail.descriptors(&inp, &st, &peaks);
+        for (i, pk) in peaks.iter().enumerate() {
+            for o in [0, 17, DESC_DIM - 1] {
+                let mut want = f64::from(tail.head.bias[o]);
+                for ch in 0..c {
+                    for ky in 0..k {
+                        for kx in 0..k {
+                            let f = tail.feature_at(
+                                &inp,
+                                &st,
+                                ch,
+                                pk.y as isize + ky as isize - 2,
+                                pk.x as isize + kx as isize - 2,
+                            );
+                            want += f64::from(
+                                tail.head.weights[o * c * k * k + (ch * k + ky) * k + kx],
+                            ) * f64::from(f);
+                        }
+                    }
+                }
+                let got = f64::from(d[i * DESC_DIM + o]);
+                assert!(
+                    (got - want).abs() < 1e-4,
+                    "peak {i} ch {o}: {got} vs {want}"
+                );
             }
         }
         // Normalisation: the skip channel 0's features have mean ≈ 0 before
