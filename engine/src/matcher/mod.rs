@@ -111,6 +111,8 @@ pub struct MatcherConfig {
     /// How the detector graph is evaluated (the faster modes fall back to
     /// the next simpler one when a custom model file is shaped differently).
     pub detector_graph: DetectorGraph,
+    /// Rewrite LightGlue's column-wise log-softmax for speed (same maths).
+    pub rewrite_lightglue: bool,
     /// Largest detector input accepted, pixels (w × h after resizing).
     pub max_detector_pixels: u64,
     /// Detector / matcher ONNX files; `None`: the defaults in
@@ -137,6 +139,7 @@ impl Default for MatcherConfig {
             threads: 0,
             parallel_detect: true,
             detector_graph: DetectorGraph::Fused,
+            rewrite_lightglue: true,
             max_detector_pixels: 2048 * 2048,
             detector_path: None,
             matcher_path: None,
@@ -361,7 +364,7 @@ impl Matcher {
             .clone()
             .unwrap_or_else(|| dir.join(MATCHER_FILE));
         let detector = models::Detector::load(&dpath, cfg.detector_graph)?;
-        let lightglue = models::LightGlue::load(&mpath)?;
+        let lightglue = models::LightGlue::load(&mpath, cfg.rewrite_lightglue)?;
         let threads = cfg.resolved_threads();
         Ok(Matcher {
             full: models::Pool::new(threads)?,
@@ -380,6 +383,11 @@ impl Matcher {
     /// How the two model files were recognised (detector, matcher).
     pub fn model_origins(&self) -> (&ModelOrigin, &ModelOrigin) {
         (&self.detector.origin, &self.lightglue.origin)
+    }
+
+    /// Number of LightGlue nodes rewritten at load.
+    pub fn lightglue_rewrites(&self) -> usize {
+        self.lightglue.rewritten
     }
 
     /// How the detector graph is evaluated (after any fallback).

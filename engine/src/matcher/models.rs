@@ -459,6 +459,8 @@ pub(crate) struct LightGlue {
     pub path: PathBuf,
     pub origin: ModelOrigin,
     plan: Arc<TypedRunnableModel>,
+    /// Column log-softmaxes rewritten.
+    pub rewritten: usize,
 }
 
 /// LightGlue outputs for N keypoints in image 0.
@@ -472,8 +474,15 @@ pub(crate) struct LightGlueOutput {
 }
 
 impl LightGlue {
-    pub fn load(path: &Path) -> Result<LightGlue> {
-        let (proto, origin) = read_and_verify(path, &MATCHER_SIGNATURE)?;
+    /// Loads, verifies and optimises LightGlue; with `rewrite`, applies
+    /// [`rewrite_column_log_softmax`] first.
+    pub fn load(path: &Path, rewrite: bool) -> Result<LightGlue> {
+        let (mut proto, origin) = read_and_verify(path, &MATCHER_SIGNATURE)?;
+        let rewritten = if rewrite {
+            rewrite_column_log_softmax(&mut proto)
+        } else {
+            0
+        };
         let plan = onnx()
             .model_for_proto_model(&proto)
             .map_err(|e| tract_err(path, "translating the ONNX graph", e))?
@@ -485,6 +494,7 @@ impl LightGlue {
             path: path.to_path_buf(),
             origin,
             plan,
+            rewritten,
         })
     }
 
@@ -897,6 +907,140 @@ fn split_descriptor_head(proto: &pb::ModelProto) -> Option<(pb::ModelProto, Desc
     g.output = vec![float_output("heatmap"), float_output(&features)];
     prune(g);
     Some((new, info.head))
+}
+
+/// Rewrites every `LogSoftmax(axis = 1)` of `sim = MatMul(a, Transpose(b))`
+/// (LightGlue's column-wise normalisation of the N×M similarity) as
+/// `sim − lse`, where `lse[m] = logsumexp_n sim[n, m]` is computed row-wise
+/// on `simT = MatMul(b, Transpose(a))` (stable: max, exp, sum, log). tract
+/// runs a softmax over a non-contiguous axis very slowly (0.55 s of ~8 s at
+/// 2048 keypoints) and folds an explicit Transpose back into it. Returns the
+/// number of rewritten nodes.
+fn rewrite_column_log_softmax(proto: &mut pb::ModelProto) -> usize {
+    // ReduceMax takes `axes` as an attribute up to opset 17, ReduceSum as an
+    // input from opset 13: rewrite only in that range.
+    let opset = proto
+        .opset_import
+        .iter()
+        .find(|o| o.domain.is_empty() || o.domain == "ai.onnx")
+        .map_or(0, |o| o.version);
+    if !(13..=17).contains(&opset) {
+        return 0;
+    }
+    let Some(g) = proto.graph.as_mut() else {
+        return 0;
+    };
+    // The producer of `name` among the nodes already emitted (ONNX nodes
+    // are topologically sorted).
+    fn producer<'a>(done: &'a [pb::NodeProto], name: &str) -> Option<&'a pb::NodeProto> {
+        done.iter()
+            .rev()
+            .find(|n| n.output.iter().any(|o| o == name))
+    }
+    let mk =
+        |op: &str, inputs: &[&str], output: &str, attrs: Vec<pb::AttributeProto>| pb::NodeProto {
+            input: inputs.iter().map(|s| s.to_string()).collect(),
+            output: vec![output.to_string()],
+            name: output.to_string(),
+            op_type: op.to_string(),
+            attribute: attrs,
+            ..Default::default()
+        };
+    let ints = |name: &str, v: Vec<i64>| pb::AttributeProto {
+        name: name.to_string(),
+        r#type: pb::attribute_proto::AttributeType::Ints as i32,
+        ints: v,
+        ..Default::default()
+    };
+    let int = |name: &str, v: i64| pb::AttributeProto {
+        name: name.to_string(),
+        r#type: pb::attribute_proto::AttributeType::Int as i32,
+        i: v,
+        ..Default::default()
+    };
+    let i64_tensor = |name: &str, v: &[i64]| pb::TensorProto {
+        name: name.to_string(),
+        dims: vec![v.len() as i64],
+        data_type: ONNX_INT64,
+        int64_data: v.to_vec(),
+        ..Default::default()
+    };
+    let mut out_nodes = Vec::with_capacity(g.node.len());
+    let mut inits = Vec::new();
+    let mut count = 0;
+    for n in std::mem::take(&mut g.node) {
+        let is_col = n.op_type == "LogSoftmax"
+            && attr(&n, "axis").is_some_and(|a| a.i == 1)
+            && n.input.len() == 1;
+        let pair = is_col
+            .then(|| {
+                let sim = producer(&out_nodes, &n.input[0])?;
+                if sim.op_type != "MatMul" || sim.input.len() != 2 {
+                    return None;
+                }
+                let t = producer(&out_nodes, &sim.input[1])?;
+                let perm_ok = attr(t, "perm").is_some_and(|a| a.ints == [0, 2, 1]);
+                (t.op_type == "Transpose" && perm_ok)
+                    .then(|| (sim.input[0].clone(), t.input[0].clone()))
+            })
+            .flatten();
+        let Some((a, b)) = pair else {
+            out_nodes.push(n);
+            continue;
+        };
+        let p = format!("issgeo_colls{count}");
+        let name = |s: &str| format!("{p}_{s}");
+        inits.push(i64_tensor(&name("axes"), &[2]));
+        inits.push(i64_tensor(&name("row_shape"), &[1, 1, -1]));
+        out_nodes.extend([
+            mk(
+                "Transpose",
+                &[&a],
+                &name("aT"),
+                vec![ints("perm", vec![0, 2, 1])],
+            ),
+            mk("MatMul", &[&b, &name("aT")], &name("simT"), vec![]),
+            mk(
+                "ReduceMax",
+                &[&name("simT")],
+                &name("max"),
+                vec![ints("axes", vec![2]), int("keepdims", 1)],
+            ),
+            mk(
+                "Sub",
+                &[&name("simT"), &name("max")],
+                &name("shifted"),
+                vec![],
+            ),
+            mk("Exp", &[&name("shifted")], &name("exp"), vec![]),
+            mk(
+                "ReduceSum",
+                &[&name("exp"), &name("axes")],
+                &name("sum"),
+                vec![int("keepdims", 1)],
+            ),
+            mk("Log", &[&name("sum")], &name("log"), vec![]),
+            mk("Add", &[&name("log"), &name("max")], &name("lse"), vec![]),
+            mk(
+                "Reshape",
+                &[&name("lse"), &name("row_shape")],
+                &name("lse_row"),
+                vec![],
+            ),
+        ]);
+        let mut sub = mk(
+            "Sub",
+            &[&n.input[0], &name("lse_row")],
+            &n.output[0],
+            vec![],
+        );
+        sub.name = name("out");
+        out_nodes.push(sub);
+        count += 1;
+    }
+    g.node = out_nodes;
+    g.initializer.extend(inits);
+    count
 }
 
 /// One float scalar held by a `Constant` node or an initialiser.

@@ -173,7 +173,8 @@ fn disk_reproduces_the_reference_at_640() {
 /// LightGlue (fp16 weights) on the reference 512-keypoint inputs: the same
 /// `matches0` as onnxruntime's fp32 model, `mscores0` within 2e-3 and the
 /// assignment probabilities `exp(scores)` within 5e-3 (the README measured
-/// 1.6e-3 and 2.5e-3 for the fp16w file; fp32 would be 1e-4).
+/// 1.6e-3 and 2.5e-3 for the fp16w file; fp32 would be 1e-4), with and
+/// without the load-time rewrite of the column log-softmax.
 #[test]
 fn lightglue_reproduces_the_reference_at_512() {
     let k0 = reference("lg_512_kpts0.npy").f32();
@@ -183,34 +184,44 @@ fn lightglue_reproduces_the_reference_at_512() {
     let want_m = reference("lg_512_matches0.npy").i64();
     let want_s = reference("lg_512_mscores0.npy").f32();
     let want_scores = reference("lg_512_scores.npy").f32();
-    let (m0, s0, scores) = matcher().run_lightglue_raw(&k0, &d0, &k1, &d1).unwrap();
-    assert_eq!(m0, want_m);
-    let ds = s0
-        .iter()
-        .zip(&want_s)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0f32, f32::max);
-    assert!(ds <= 2e-3, "mscores0 max diff {ds}");
-    let dp = scores
-        .iter()
-        .zip(&want_scores)
-        .map(|(a, b)| (a.exp() - b.exp()).abs())
-        .fold(0f32, f32::max);
-    assert!(dp <= 5e-3, "exp(scores) max diff {dp}");
-    let valid = m0
-        .iter()
-        .zip(&s0)
-        .filter(|(m, s)| **m >= 0 && **s > 0.1)
-        .count();
-    let want_valid = want_m
-        .iter()
-        .zip(&want_s)
-        .filter(|(m, s)| **m >= 0 && **s > 0.1)
-        .count();
-    assert_eq!(valid, want_valid);
-    eprintln!(
-        "LightGlue 512: {valid} valid matches, mscores0 diff {ds:.2e}, exp(scores) diff {dp:.2e}"
-    );
+    let plain = Matcher::new(MatcherConfig {
+        rewrite_lightglue: false,
+        ..native_cfg()
+    })
+    .unwrap();
+    assert_eq!(plain.lightglue_rewrites(), 0);
+    assert_eq!(matcher().lightglue_rewrites(), 1);
+    for m in [matcher(), &plain] {
+        let (m0, s0, scores) = m.run_lightglue_raw(&k0, &d0, &k1, &d1).unwrap();
+        assert_eq!(m0, want_m);
+        let ds = s0
+            .iter()
+            .zip(&want_s)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0f32, f32::max);
+        assert!(ds <= 2e-3, "mscores0 max diff {ds}");
+        let dp = scores
+            .iter()
+            .zip(&want_scores)
+            .map(|(a, b)| (a.exp() - b.exp()).abs())
+            .fold(0f32, f32::max);
+        assert!(dp <= 5e-3, "exp(scores) max diff {dp}");
+        let valid = m0
+            .iter()
+            .zip(&s0)
+            .filter(|(m, s)| **m >= 0 && **s > 0.1)
+            .count();
+        let want_valid = want_m
+            .iter()
+            .zip(&want_s)
+            .filter(|(m, s)| **m >= 0 && **s > 0.1)
+            .count();
+        assert_eq!(valid, want_valid);
+        eprintln!(
+            "LightGlue 512 (rewrites {}): {valid} valid matches, mscores0 diff {ds:.2e}, exp(scores) diff {dp:.2e}",
+            m.lightglue_rewrites()
+        );
+    }
 }
 
 // ---------------------------------------------------------------------------
