@@ -19,9 +19,9 @@ pub mod matcher;
 pub mod orbit;
 pub mod raycast;
 pub mod render;
-pub mod texture;
 #[doc(hidden)]
 pub mod testing;
+pub mod texture;
 
 pub use error::{Error, Result};
 
