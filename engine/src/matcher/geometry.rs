@@ -223,23 +223,57 @@ pub fn sampson_error2(f: &Matrix3<f64>, src: (f64, f64), dst: (f64, f64)) -> f64
     if d <= 0.0 { f64::INFINITY } else { e * e / d }
 }
 
-/// Whether three points are (nearly) collinear: twice the triangle area is
-/// below `tol` px².
-fn collinear(a: (f64, f64), b: (f64, f64), c: (f64, f64), tol: f64) -> bool {
-    ((b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0)).abs() < tol
+/// Twice the signed area of the triangle `abc`, px².
+fn area2(a: (f64, f64), b: (f64, f64), c: (f64, f64)) -> f64 {
+    (b.0 - a.0) * (c.1 - a.1) - (b.1 - a.1) * (c.0 - a.0)
 }
 
-fn degenerate_quad(pts: &[(f64, f64)], s: &[usize]) -> bool {
-    let tol = 1.0;
-    (0..4).any(|skip| {
-        let t: Vec<usize> = s
-            .iter()
-            .enumerate()
-            .filter(|(j, _)| *j != skip)
-            .map(|(_, &i)| i)
-            .collect();
-        collinear(pts[t[0]], pts[t[1]], pts[t[2]], tol)
+/// Largest ratio between the local scales of a plausible homography (and
+/// of a minimal sample's triangle areas, squared): photo and render show the
+/// same scene at similar scales, so a model that shrinks or stretches a region
+/// by more than this is a degenerate fit (e.g. matches collapsed onto a line).
+pub const MAX_SCALE_RATIO: f64 = 10.0;
+
+/// Whether a 4-point sample cannot give a plausible homography: three points
+/// (nearly) collinear in either image, a triangle whose orientation flips
+/// between the images (a mirror or a fold), or whose area changes by more
+/// than `MAX_SCALE_RATIO²`.
+fn degenerate_sample(src: &[(f64, f64)], dst: &[(f64, f64)], s: &[usize]) -> bool {
+    const TRIPLETS: [[usize; 3]; 4] = [[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]];
+    let max_ratio = MAX_SCALE_RATIO * MAX_SCALE_RATIO;
+    TRIPLETS.iter().any(|t| {
+        let a = area2(src[s[t[0]]], src[s[t[1]]], src[s[t[2]]]);
+        let b = area2(dst[s[t[0]]], dst[s[t[1]]], dst[s[t[2]]]);
+        let ratio = b.abs() / a.abs();
+        a.abs() < 1.0
+            || b.abs() < 1.0
+            || a.signum() != b.signum()
+            || !(1.0 / max_ratio..=max_ratio).contains(&ratio)
     })
+}
+
+/// Whether a homography is plausible around `p`: it keeps the orientation
+/// there and its local scales (singular values of the Jacobian) lie within
+/// `[1/MAX_SCALE_RATIO, MAX_SCALE_RATIO]`.
+pub fn plausible_homography(h: &Matrix3<f64>, p: (f64, f64)) -> bool {
+    let v = h * Vector3::new(p.0, p.1, 1.0);
+    if !(v.z.abs() > 1e-12) {
+        return false;
+    }
+    let (u, w) = (v.x / v.z, v.y / v.z);
+    // Jacobian of (x, y) ↦ (u, w).
+    let j = nalgebra::Matrix2::new(
+        (h[(0, 0)] - u * h[(2, 0)]) / v.z,
+        (h[(0, 1)] - u * h[(2, 1)]) / v.z,
+        (h[(1, 0)] - w * h[(2, 0)]) / v.z,
+        (h[(1, 1)] - w * h[(2, 1)]) / v.z,
+    );
+    if !(j.determinant() > 0.0) {
+        return false;
+    }
+    let sv = j.singular_values();
+    let (hi, lo) = (sv.max(), sv.min());
+    lo > 1.0 / MAX_SCALE_RATIO && hi < MAX_SCALE_RATIO
 }
 
 /// Iterations needed to draw an all-inlier sample of `k` with probability
@@ -352,8 +386,9 @@ fn ransac(
     })
 }
 
-/// RANSAC homography `src → dst`; `None` with fewer than 4 correspondences
-/// or when no non-degenerate sample gives a model.
+/// RANSAC homography `src → dst`; `None` with fewer than 4 correspondences,
+/// when no non-degenerate sample gives a model, or when the best model is
+/// not [`plausible_homography`] at the centroid of its inliers.
 pub fn ransac_homography(
     src: &[(f64, f64)],
     dst: &[(f64, f64)],
@@ -366,8 +401,18 @@ pub fn ransac_homography(
         p,
         |idx| homography_dlt(src, dst, idx),
         transfer_error2,
-        |s| degenerate_quad(src, s) || degenerate_quad(dst, s),
+        |s| degenerate_sample(src, dst, s),
     )
+    .filter(|fit| {
+        // Judge the model where its support is.
+        let (mut cx, mut cy) = (0.0, 0.0);
+        for (p, _) in src.iter().zip(&fit.inliers).filter(|(_, i)| **i) {
+            cx += p.0;
+            cy += p.1;
+        }
+        let n = fit.inlier_count.max(1) as f64;
+        plausible_homography(&fit.model, (cx / n, cy / n))
+    })
 }
 
 /// RANSAC fundamental matrix (`dstᵀ F src = 0`); `None` with fewer than 8
@@ -513,6 +558,26 @@ mod tests {
             .fold(0.0, f64::max);
         assert!(worst < 0.3, "true correspondences up to {worst} px off");
         assert!(fit.model.determinant().abs() < 1e-9);
+    }
+
+    #[test]
+    fn degenerate_homographies_are_refused() {
+        // Correspondences collapsed onto a line in dst: no plausible model.
+        let src: Vec<(f64, f64)> = (0..60)
+            .map(|i| ((i % 10) as f64 * 50.0, (i / 10) as f64 * 60.0))
+            .collect();
+        let dst: Vec<(f64, f64)> = src
+            .iter()
+            .map(|p| (p.0 * 0.9 + p.1 * 0.01, 100.0 + p.0 * 0.002))
+            .collect();
+        assert!(ransac_homography(&src, &dst, &RansacParams::default()).is_none());
+        // A mirror image is refused too.
+        let mirrored: Vec<(f64, f64)> = src.iter().map(|p| (600.0 - p.0, p.1)).collect();
+        assert!(ransac_homography(&src, &mirrored, &RansacParams::default()).is_none());
+        // The Jacobian test itself.
+        assert!(plausible_homography(&truth_h(), (300.0, 200.0)));
+        let squash = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.05, 0.0, 0.0, 0.0, 1.0);
+        assert!(!plausible_homography(&squash, (300.0, 200.0)));
     }
 
     #[test]

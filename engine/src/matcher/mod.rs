@@ -320,9 +320,10 @@ pub fn filter_matches(matches: &mut [Match], cfg: &MatcherConfig, set: &mut Matc
         }
     };
     if let (Some(what), None) = (missing, &set.note) {
-        let need = if what == "homography" { 4 } else { 8 };
         set.note = Some(format!(
-            "no {what} could be fitted to {} matches (at least {need} in general position are needed)",
+            "no plausible {what} fits the {} matches (a homography needs 4 and a fundamental \
+             matrix 8 consistent matches in general position; folded, mirrored or collapsed \
+             homographies are refused)",
             matches.len()
         ));
     }
