@@ -43,6 +43,10 @@ pub use output::{MatchSummary, draw_matches_png, run_match_cli, write_matches_cs
 /// a smaller image.
 pub const MIN_IMAGE_PX: u32 = 32;
 
+/// Most keypoints per image: LightGlue's N×M attention and assignment
+/// matrices grow with the square (8192² f32 = 256 MB each).
+pub const MAX_KEYPOINTS: usize = 8192;
+
 /// Which robust model decides the `inlier` flag of a match.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RobustModel {
@@ -106,8 +110,11 @@ pub struct MatcherConfig {
     /// Threads for tract's matrix products (0: all available cores).
     pub threads: usize,
     /// Detect the two images concurrently (each with half the threads) when
-    /// there are at least two threads. Doubles the detector's peak memory.
-    pub parallel_detect: bool,
+    /// there are at least two threads and their padded detector inputs hold
+    /// at most this many pixels together (0: never). Concurrency doubles the
+    /// detector's peak memory: one detection at 1024² peaks at ~0.4 GB, and a
+    /// whole match at 1024² measured 0.63 GB sequential, 1.04 GB concurrent.
+    pub parallel_detect_max_pixels: u64,
     /// How the detector graph is evaluated (the faster modes fall back to
     /// the next simpler one when a custom model file is shaped differently).
     pub detector_graph: DetectorGraph,
@@ -137,7 +144,7 @@ impl Default for MatcherConfig {
             seed: 0x1550_6e0,
             robust_model: RobustModel::Homography,
             threads: 0,
-            parallel_detect: true,
+            parallel_detect_max_pixels: 1_500_000,
             detector_graph: DetectorGraph::Fused,
             rewrite_lightglue: true,
             max_detector_pixels: 2048 * 2048,
@@ -158,8 +165,11 @@ impl MatcherConfig {
                 ),
             ));
         }
-        if self.max_keypoints == 0 {
-            return Err(Error::param("max_keypoints", "must be at least 1"));
+        if self.max_keypoints == 0 || self.max_keypoints > MAX_KEYPOINTS {
+            return Err(Error::param(
+                "max_keypoints",
+                format!("{} is outside 1..={MAX_KEYPOINTS}", self.max_keypoints),
+            ));
         }
         if self.nms_radius == 0 || self.nms_radius > 8 {
             return Err(Error::param(
@@ -551,10 +561,19 @@ impl Matcher {
         }
     }
 
-    /// Detects the render and the photo, concurrently when configured and
-    /// there are at least two threads.
+    /// Padded detector pixels for an image (0 when it will be rejected).
+    fn padded_pixels(&self, img: &RgbImage) -> u64 {
+        let (w, h) = img.dimensions();
+        let (wd, hd) = detect::detector_size(w, h, self.cfg.long_side);
+        u64::from(detect::padded(wd)) * u64::from(detect::padded(hd))
+    }
+
+    /// Detects the render and the photo, concurrently when there are at least
+    /// two threads and the pair is small enough
+    /// ([`MatcherConfig::parallel_detect_max_pixels`]).
     pub fn detect_pair(&self, render: &RgbImage, photo: &RgbImage) -> Result<(Features, Features)> {
-        if self.cfg.parallel_detect && self.threads >= 2 {
+        let pixels = self.padded_pixels(render) + self.padded_pixels(photo);
+        if self.threads >= 2 && pixels <= self.cfg.parallel_detect_max_pixels {
             let (r, p) = std::thread::scope(|s| {
                 let r = s.spawn(|| self.detect_with(render, "render", &self.half));
                 let p = self.detect_with(photo, "photo", &self.half);
