@@ -569,3 +569,49 @@ fn cli_writes_csv_and_png() {
     .unwrap_err();
     assert!(e.to_string().contains("none.jpg"), "{e}");
 }
+
+/// The robust model chosen in the configuration sets the inlier flags;
+/// `Both` is the intersection, and too few matches leave a note.
+#[test]
+fn robust_model_choice_sets_the_inlier_flags() {
+    let h = truth_homography(640.0, 426.0);
+    let mut ms: Vec<Match> = (0..120)
+        .map(|i| {
+            let p = (10.0 + (i % 12) as f64 * 50.0, 12.0 + (i / 12) as f64 * 40.0);
+            let mut q = map(&h, p);
+            if i % 6 == 0 {
+                // Outlier: 40 px off.
+                q = (q.0 + 40.0, q.1 - 25.0);
+            }
+            Match {
+                photo_xy: p,
+                render_xy: q,
+                score: 0.9,
+                inlier: false,
+            }
+        })
+        .collect();
+    let flags = |model: RobustModel, ms: &mut Vec<Match>| {
+        let cfg = MatcherConfig {
+            robust_model: model,
+            ..MatcherConfig::default()
+        };
+        let mut set = MatchSet::default();
+        filter_matches(ms, &cfg, &mut set);
+        (ms.iter().map(|m| m.inlier).collect::<Vec<bool>>(), set)
+    };
+    let (fh, set) = flags(RobustModel::Homography, &mut ms);
+    assert_eq!(set.homography_inliers, 100);
+    assert!(fh.iter().enumerate().all(|(i, f)| *f == (i % 6 != 0)));
+    let (ff, _) = flags(RobustModel::Fundamental, &mut ms);
+    let (fb, set) = flags(RobustModel::Both, &mut ms);
+    for i in 0..ms.len() {
+        assert_eq!(fb[i], fh[i] && ff[i], "match {i}");
+    }
+    assert_eq!(set.inlier_count, fb.iter().filter(|b| **b).count());
+    // Three matches: no model, a note, no inlier.
+    let mut few = ms[1..4].to_vec();
+    let (f3, set) = flags(RobustModel::Homography, &mut few);
+    assert!(set.homography.is_none() && f3.iter().all(|f| !f));
+    assert!(set.note.unwrap().contains("no plausible homography"));
+}
