@@ -20,10 +20,10 @@ pub mod orbit;
 pub mod orientation;
 pub mod raycast;
 pub mod render;
-pub mod warp;
 #[doc(hidden)]
 pub mod testing;
 pub mod texture;
+pub mod warp;
 
 pub use error::{Error, Result};
 

@@ -17,8 +17,8 @@ use sha2::{Digest, Sha256};
 
 use crate::camera::{Camera, Intrinsics, OrientationMode, Pointing};
 use crate::earth::EarthModel;
-use crate::orientation::ssim::{ssim, GrayF32};
-use crate::render::{render, srgb_encode, RenderOptions};
+use crate::orientation::ssim::{GrayF32, ssim};
+use crate::render::{RenderOptions, render, srgb_encode};
 use crate::texture::Texture;
 use crate::{Error, Result};
 
@@ -34,19 +34,32 @@ impl AngleRange {
     /// The sample values, min first, max included when it falls on the grid.
     pub fn values(&self) -> Result<Vec<f64>> {
         if !(self.min_deg.is_finite() && self.max_deg.is_finite() && self.min_deg <= self.max_deg) {
-            return Err(Error::param("angle range", format!("[{}, {}] is not a range", self.min_deg, self.max_deg)));
+            return Err(Error::param(
+                "angle range",
+                format!("[{}, {}] is not a range", self.min_deg, self.max_deg),
+            ));
         }
         if self.min_deg == self.max_deg {
             return Ok(vec![self.min_deg]);
         }
         if !(self.step_deg.is_finite() && self.step_deg > 0.0) {
-            return Err(Error::param("angle step", format!("{} is not > 0", self.step_deg)));
+            return Err(Error::param(
+                "angle step",
+                format!("{} is not > 0", self.step_deg),
+            ));
         }
         let n = ((self.max_deg - self.min_deg) / self.step_deg + 1e-9).floor() as usize + 1;
         if n > 10_000 {
-            return Err(Error::Limits { message: format!("{n} samples in [{}, {}] every {}°; at most 10000", self.min_deg, self.max_deg, self.step_deg) });
+            return Err(Error::Limits {
+                message: format!(
+                    "{n} samples in [{}, {}] every {}°; at most 10000",
+                    self.min_deg, self.max_deg, self.step_deg
+                ),
+            });
         }
-        Ok((0..n).map(|i| self.min_deg + i as f64 * self.step_deg).collect())
+        Ok((0..n)
+            .map(|i| self.min_deg + i as f64 * self.step_deg)
+            .collect())
     }
 }
 
@@ -76,9 +89,21 @@ impl Default for SearchConfig {
     fn default() -> Self {
         SearchConfig {
             mode: OrientationMode::North,
-            yaw: AngleRange { min_deg: -180.0, max_deg: 170.0, step_deg: 10.0 },
-            pitch: AngleRange { min_deg: 0.0, max_deg: 70.0, step_deg: 5.0 },
-            roll: AngleRange { min_deg: 0.0, max_deg: 0.0, step_deg: 1.0 },
+            yaw: AngleRange {
+                min_deg: -180.0,
+                max_deg: 170.0,
+                step_deg: 10.0,
+            },
+            pitch: AngleRange {
+                min_deg: 0.0,
+                max_deg: 70.0,
+                step_deg: 5.0,
+            },
+            roll: AngleRange {
+                min_deg: 0.0,
+                max_deg: 0.0,
+                step_deg: 1.0,
+            },
             fine_half_window_deg: [10.0, 5.0, 6.0],
             fine_step_deg: [2.0, 1.0, 2.0],
             alpha: 0.001,
@@ -113,7 +138,12 @@ pub struct SearchResult {
 impl SearchResult {
     /// The pointing found (radians inside).
     pub fn pointing(&self) -> Pointing {
-        Pointing::from_degrees(self.best.yaw_deg, self.best.pitch_deg, self.best.roll_deg, self.mode)
+        Pointing::from_degrees(
+            self.best.yaw_deg,
+            self.best.pitch_deg,
+            self.best.roll_deg,
+            self.mode,
+        )
     }
 }
 
@@ -128,7 +158,8 @@ pub struct Scene<'a> {
 
 /// Grey photo prepared for comparison: resized to the search size, values in [0, 1].
 pub fn prepare_photo(photo: &image::GrayImage, width: u32, height: u32) -> GrayF32 {
-    let small = image::imageops::resize(photo, width, height, image::imageops::FilterType::Triangle);
+    let small =
+        image::imageops::resize(photo, width, height, image::imageops::FilterType::Triangle);
     GrayF32::from_gray8(&small)
 }
 
@@ -136,14 +167,33 @@ pub fn prepare_photo(photo: &image::GrayImage, width: u32, height: u32) -> GrayF
 pub fn search_size(w0: u32, h0: u32, long_side: u32) -> (u32, u32) {
     let long = w0.max(h0).max(1) as f64;
     let s = (long_side as f64 / long).min(1.0);
-    (((w0 as f64 * s).round() as u32).max(16), ((h0 as f64 * s).round() as u32).max(16))
+    (
+        ((w0 as f64 * s).round() as u32).max(16),
+        ((h0 as f64 * s).round() as u32).max(16),
+    )
 }
 
 /// Render a candidate and return it as sRGB grey in [0, 1] (the photo's scale).
 pub fn render_gray(scene: &Scene<'_>, k: Intrinsics, p: &Pointing) -> Result<GrayF32> {
-    let cam = Camera::place(k, &scene.earth, scene.position_ecef_m, scene.velocity_ecef_m_s, p);
-    let r = render(&cam, &scene.earth, scene.texture, None, &RenderOptions::default())?;
-    GrayF32::new(r.width as usize, r.height as usize, r.luminance.iter().map(|&l| srgb_encode(l)).collect())
+    let cam = Camera::place(
+        k,
+        &scene.earth,
+        scene.position_ecef_m,
+        scene.velocity_ecef_m_s,
+        p,
+    );
+    let r = render(
+        &cam,
+        &scene.earth,
+        scene.texture,
+        None,
+        &RenderOptions::default(),
+    )?;
+    GrayF32::new(
+        r.width as usize,
+        r.height as usize,
+        r.luminance.iter().map(|&l| srgb_encode(l)).collect(),
+    )
 }
 
 /// The coarse-to-fine search. `matches` (optional) counts feature matches
@@ -158,7 +208,9 @@ pub fn search(
     if !(cfg.alpha.is_finite() && cfg.alpha >= 0.0) {
         return Err(Error::param("alpha", format!("{} is not ≥ 0", cfg.alpha)));
     }
-    let k = scene.intrinsics.resized(photo.width as u32, photo.height as u32);
+    let k = scene
+        .intrinsics
+        .resized(photo.width as u32, photo.height as u32);
     k.validate()?;
     let mut evaluations = 0usize;
     let mut score = |y: f64, p: f64, r: f64| -> Result<Candidate> {
@@ -170,7 +222,14 @@ pub fn search(
             (Some(f), true) => f(&img)?,
             _ => 0,
         };
-        Ok(Candidate { yaw_deg: y, pitch_deg: p, roll_deg: r, ssim: s, matches: n, score: s + cfg.alpha * n as f64 })
+        Ok(Candidate {
+            yaw_deg: y,
+            pitch_deg: p,
+            roll_deg: r,
+            ssim: s,
+            matches: n,
+            score: s + cfg.alpha * n as f64,
+        })
     };
     let better = |a: &Candidate, b: &Option<Candidate>| b.is_none_or(|b| a.score > b.score);
 
@@ -196,7 +255,11 @@ pub fn search(
     };
     let roll_fixed = cfg.roll.min_deg == cfg.roll.max_deg;
     let mut best = coarse_best;
-    let rolls = if roll_fixed { vec![coarse_best.roll_deg] } else { around(coarse_best.roll_deg, 2).values()? };
+    let rolls = if roll_fixed {
+        vec![coarse_best.roll_deg]
+    } else {
+        around(coarse_best.roll_deg, 2).values()?
+    };
     for &y in &around(coarse_best.yaw_deg, 0).values()? {
         for &p in &around(coarse_best.pitch_deg, 1).values()? {
             for &r in &rolls {
@@ -238,7 +301,12 @@ pub fn search(
             }
         }
     }
-    Ok(SearchResult { mode: cfg.mode, best, coarse_best, evaluations })
+    Ok(SearchResult {
+        mode: cfg.mode,
+        best,
+        coarse_best,
+        evaluations,
+    })
 }
 
 /// A cached search result with the hash of its inputs.
@@ -251,7 +319,12 @@ pub struct SearchCache {
 /// SHA-256 over everything a search depends on: the photo's bytes, the
 /// scene (intrinsics, ISS state, Earth model), the texture's identity and the
 /// configuration.
-pub fn inputs_hash(photo_bytes: &[u8], scene: &Scene<'_>, texture_id: &str, cfg: &SearchConfig) -> String {
+pub fn inputs_hash(
+    photo_bytes: &[u8],
+    scene: &Scene<'_>,
+    texture_id: &str,
+    cfg: &SearchConfig,
+) -> String {
     let mut h = Sha256::new();
     h.update(photo_bytes);
     h.update(serde_json::to_vec(&scene.intrinsics).unwrap_or_default());
@@ -276,8 +349,12 @@ pub fn load_cache(path: &Path, hash: &str) -> Option<SearchResult> {
 
 /// Write the cache atomically.
 pub fn save_cache(path: &Path, hash: &str, result: &SearchResult) -> Result<()> {
-    let c = SearchCache { inputs_sha256: hash.to_string(), result: result.clone() };
-    let text = serde_json::to_string_pretty(&c).map_err(|e| Error::param("orientation cache", e.to_string()))?;
+    let c = SearchCache {
+        inputs_sha256: hash.to_string(),
+        result: result.clone(),
+    };
+    let text = serde_json::to_string_pretty(&c)
+        .map_err(|e| Error::param("orientation cache", e.to_string()))?;
     crate::io::write_bytes_atomic(path, text.as_bytes())
 }
 
@@ -287,7 +364,10 @@ mod tests {
     use crate::earth::{Enu, Geodetic};
 
     fn texture() -> Texture {
-        Texture::load(&crate::testing::repo_data("textures/BlackMarble_VIIRS_4096x2048.jpg")).unwrap()
+        Texture::load(&crate::testing::repo_data(
+            "textures/BlackMarble_VIIRS_4096x2048.jpg",
+        ))
+        .unwrap()
     }
 
     fn scene(tex: &Texture) -> Scene<'_> {
@@ -296,7 +376,14 @@ mod tests {
         let g = Geodetic::from_degrees(38.77, 6.59, 410_000.0);
         let enu = Enu::at(g.lat_rad, g.lon_rad);
         Scene {
-            intrinsics: Intrinsics { width_px: 640, height_px: 426, focal_m: 0.024, sensor_width_m: 0.036, sensor_height_m: 0.0239, k1: 0.0 },
+            intrinsics: Intrinsics {
+                width_px: 640,
+                height_px: 426,
+                focal_m: 0.024,
+                sensor_width_m: 0.036,
+                sensor_height_m: 0.0239,
+                k1: 0.0,
+            },
             earth,
             position_ecef_m: earth.to_ecef(g),
             velocity_ecef_m_s: (enu.north + enu.east) * 5000.0,
@@ -306,12 +393,49 @@ mod tests {
 
     #[test]
     fn angle_ranges() {
-        let r = AngleRange { min_deg: -10.0, max_deg: 10.0, step_deg: 5.0 };
+        let r = AngleRange {
+            min_deg: -10.0,
+            max_deg: 10.0,
+            step_deg: 5.0,
+        };
         assert_eq!(r.values().unwrap(), vec![-10.0, -5.0, 0.0, 5.0, 10.0]);
-        assert_eq!(AngleRange { min_deg: 3.0, max_deg: 3.0, step_deg: 0.0 }.values().unwrap(), vec![3.0]);
-        assert!(AngleRange { min_deg: 1.0, max_deg: 0.0, step_deg: 1.0 }.values().is_err());
-        assert!(AngleRange { min_deg: 0.0, max_deg: 1.0, step_deg: 0.0 }.values().is_err());
-        assert!(AngleRange { min_deg: 0.0, max_deg: 1e6, step_deg: 1e-3 }.values().is_err());
+        assert_eq!(
+            AngleRange {
+                min_deg: 3.0,
+                max_deg: 3.0,
+                step_deg: 0.0
+            }
+            .values()
+            .unwrap(),
+            vec![3.0]
+        );
+        assert!(
+            AngleRange {
+                min_deg: 1.0,
+                max_deg: 0.0,
+                step_deg: 1.0
+            }
+            .values()
+            .is_err()
+        );
+        assert!(
+            AngleRange {
+                min_deg: 0.0,
+                max_deg: 1.0,
+                step_deg: 0.0
+            }
+            .values()
+            .is_err()
+        );
+        assert!(
+            AngleRange {
+                min_deg: 0.0,
+                max_deg: 1e6,
+                step_deg: 1e-3
+            }
+            .values()
+            .is_err()
+        );
     }
 
     #[test]
@@ -329,14 +453,24 @@ mod tests {
         img = image::imageops::blur(&img, 1.0);
         let mut state = 12345u64;
         for p in img.pixels_mut() {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             let n = ((state >> 33) % 13) as i32 - 6;
             p.0[0] = (p.0[0] as i32 + n).clamp(0, 255) as u8;
         }
         let photo = GrayF32::from_gray8(&img);
         let cfg = SearchConfig {
-            yaw: AngleRange { min_deg: -10.0, max_deg: 30.0, step_deg: 10.0 },
-            pitch: AngleRange { min_deg: 30.0, max_deg: 60.0, step_deg: 10.0 },
+            yaw: AngleRange {
+                min_deg: -10.0,
+                max_deg: 30.0,
+                step_deg: 10.0,
+            },
+            pitch: AngleRange {
+                min_deg: 30.0,
+                max_deg: 60.0,
+                step_deg: 10.0,
+            },
             fine_half_window_deg: [6.0, 6.0, 0.0],
             fine_step_deg: [1.0, 1.0, 1.0],
             render_long_side: 240,
@@ -356,13 +490,28 @@ mod tests {
         let cfg = SearchConfig::default();
         let h1 = inputs_hash(b"photo", &sc, "tex", &cfg);
         let h2 = inputs_hash(b"photo2", &sc, "tex", &cfg);
-        let cfg2 = SearchConfig { alpha: 0.5, ..cfg.clone() };
+        let cfg2 = SearchConfig {
+            alpha: 0.5,
+            ..cfg.clone()
+        };
         assert_ne!(h1, h2);
         assert_ne!(h1, inputs_hash(b"photo", &sc, "tex", &cfg2));
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("orientation.json");
-        let c = Candidate { yaw_deg: 1.0, pitch_deg: 2.0, roll_deg: 3.0, ssim: 0.5, matches: 7, score: 0.507 };
-        let res = SearchResult { mode: OrientationMode::Forward, best: c, coarse_best: c, evaluations: 9 };
+        let c = Candidate {
+            yaw_deg: 1.0,
+            pitch_deg: 2.0,
+            roll_deg: 3.0,
+            ssim: 0.5,
+            matches: 7,
+            score: 0.507,
+        };
+        let res = SearchResult {
+            mode: OrientationMode::Forward,
+            best: c,
+            coarse_best: c,
+            evaluations: 9,
+        };
         save_cache(&p, &h1, &res).unwrap();
         assert_eq!(load_cache(&p, &h1), Some(res));
         assert_eq!(load_cache(&p, &h2), None);

@@ -1,8 +1,10 @@
 //! `issgeo demo`: the pipeline on the sample bundled in `data/`.
 //!
-//! Today the pipeline runs up to the synthetic render: for each bundled photo
-//! it prints what `info` knows, renders the view from the ISS at a pointing
-//! read off the photo by eye, and writes a side-by-side PNG (photo | render).
+//! Today the pipeline runs up to the learned matches: for each bundled photo
+//! it prints what `info` knows, estimates the pointing by the coarse-to-fine
+//! SSIM search (`orient`, cached), renders the view from the ISS at that
+//! pointing, writes a side-by-side PNG (photo | render), and matches the photo
+//! to the render with DISK + LightGlue (`match`: CSV and a drawing).
 
 use std::path::{Path, PathBuf};
 
@@ -18,13 +20,19 @@ pub struct DemoArgs {
     pub out: PathBuf,
 }
 
-/// The bundled sample: photo, and the pointing (yaw, pitch, roll in degrees,
-/// North mode) estimated by eye from the horizon and the coastlines.
-const SAMPLE: &[(&str, f64, f64, f64)] = &[("photos/ISS053-E-13244.JPG", 0.0, 46.0, 8.0)];
+/// The bundled sample: photo, and the search window (yaw, pitch, roll as
+/// MIN:MAX:STEP degrees, North mode) around a pointing read off the photo by
+/// eye (the horizon near the top, the Gulf of Lion ahead: about 0/46/8).
+const SAMPLE: &[(&str, &str, &str, &str)] = &[(
+    "photos/ISS053-E-13244.JPG",
+    "-60:60:10",
+    "20:70:5",
+    "-10:10:5",
+)];
 
 pub fn run(a: DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    for &(rel, yaw, pitch, roll) in SAMPLE {
+    for &(rel, yaw_range, pitch_range, roll_range) in SAMPLE {
         let photo = bundled(rel);
         println!("== {}", photo.display());
         let orbit = OrbitArgs {
@@ -40,6 +48,29 @@ pub fn run(a: DemoArgs) -> Result<()> {
             sensor: None,
             json: false,
         })?;
+        crate::orient::run(crate::orient::OrientArgs {
+            photo: photo.clone(),
+            texture: None,
+            mode: "north".into(),
+            yaw: yaw_range.into(),
+            pitch: pitch_range.into(),
+            roll: roll_range.into(),
+            long_side: 320,
+            sensor: None,
+            out: a.out.clone(),
+            force: false,
+            orbit: orbit.clone(),
+            offset: OffsetArgs::default(),
+        })?;
+        let cached: issgeo::orientation::search::SearchCache = serde_json::from_str(
+            &std::fs::read_to_string(a.out.join("orientation.json"))
+                .context("reading orientation.json")?,
+        )?;
+        let (yaw, pitch, roll) = (
+            cached.result.best.yaw_deg,
+            cached.result.best.pitch_deg,
+            cached.result.best.roll_deg,
+        );
         crate::render::run(RenderArgs {
             photo: Some(photo.clone()),
             time: None,
@@ -68,6 +99,18 @@ pub fn run(a: DemoArgs) -> Result<()> {
         let pair = a.out.join(format!("{stem}_photo_vs_sim.png"));
         side_by_side(&photo, &sim, &pair)?;
         println!("wrote           {}", pair.display());
+        crate::match_cmd::run(
+            crate::match_cmd::MatchArgs {
+                photo: photo.clone(),
+                render: sim.clone(),
+                out: a.out.join(format!("{stem}_matches.csv")),
+                png: Some(a.out.join(format!("{stem}_matches.png"))),
+                long_side: 640,
+                max_keypoints: 1024,
+                ransac_px: 3.0,
+            },
+            0,
+        )?;
     }
     println!("\ndemo outputs are in {}", a.out.display());
     Ok(())

@@ -6,6 +6,8 @@
 mod common;
 mod demo;
 mod info;
+mod match_cmd;
+mod orient;
 mod render;
 
 use clap::{Parser, Subcommand};
@@ -33,6 +35,10 @@ enum Command {
     /// Render the synthetic night view for a photo (or an explicit time and
     /// camera) and write the per-pixel lat/lon GeoTIFF.
     Render(render::RenderArgs),
+    /// Estimate the camera pointing of a photo (coarse-to-fine SSIM search, cached).
+    Orient(orient::OrientArgs),
+    /// Learned matches (DISK + LightGlue) between a photo and its render.
+    Match(match_cmd::MatchArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -50,6 +56,8 @@ fn main() -> std::process::ExitCode {
         Command::Demo(a) => demo::run(a),
         Command::Info(a) => info::run(a),
         Command::Render(a) => render::run(a),
+        Command::Orient(a) => orient::run(a),
+        Command::Match(a) => match_cmd::run(a, cli.jobs.unwrap_or(0)),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

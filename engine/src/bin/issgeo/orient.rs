@@ -1,0 +1,141 @@
+//! `issgeo orient`: the camera pointing of a photo by the coarse-to-fine
+//! search of paper §2.3, cached in `orientation.json`.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use issgeo::camera::{OrientationMode, exif, sensor};
+use issgeo::orbit::Ephemeris;
+use issgeo::orientation::search::{self, AngleRange, Scene, SearchConfig};
+use issgeo::texture::Texture;
+
+use crate::common::{OffsetArgs, OrbitArgs, bundled, parse_sensor_mm};
+
+#[derive(clap::Args)]
+pub struct OrientArgs {
+    /// The (first) photo of the timelapse.
+    #[arg(long)]
+    pub photo: PathBuf,
+    /// Night-lights texture (default: the bundled one).
+    #[arg(long)]
+    pub texture: Option<PathBuf>,
+    /// Orientation mode: north or forward.
+    #[arg(long, default_value = "north")]
+    pub mode: String,
+    /// Coarse yaw grid MIN:MAX:STEP, degrees.
+    #[arg(long, default_value = "-180:170:10", allow_hyphen_values = true)]
+    pub yaw: String,
+    /// Coarse pitch grid MIN:MAX:STEP, degrees.
+    #[arg(long, default_value = "0:70:5", allow_hyphen_values = true)]
+    pub pitch: String,
+    /// Roll grid MIN:MAX:STEP, degrees (a single value fixes it).
+    #[arg(long, default_value = "0:0:1", allow_hyphen_values = true)]
+    pub roll: String,
+    /// Long side of the search renders, pixels.
+    #[arg(long, default_value_t = 320)]
+    pub long_side: u32,
+    /// Sensor size override, mm (e.g. 36x23.9).
+    #[arg(long)]
+    pub sensor: Option<String>,
+    /// Folder for orientation.json (the cache).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Ignore a cached result.
+    #[arg(long)]
+    pub force: bool,
+    #[command(flatten)]
+    pub orbit: OrbitArgs,
+    #[command(flatten)]
+    pub offset: OffsetArgs,
+}
+
+fn parse_range(s: &str, what: &str) -> Result<AngleRange> {
+    let v: Vec<&str> = s.split(':').collect();
+    if v.len() != 3 {
+        bail!("--{what} '{s}': expected MIN:MAX:STEP in degrees");
+    }
+    let f = |x: &str| {
+        x.trim()
+            .parse::<f64>()
+            .with_context(|| format!("--{what} '{s}': '{x}' is not a number"))
+    };
+    Ok(AngleRange {
+        min_deg: f(v[0])?,
+        max_deg: f(v[1])?,
+        step_deg: f(v[2])?,
+    })
+}
+
+pub fn run(a: OrientArgs) -> Result<()> {
+    let earth = a.orbit.earth_model()?;
+    let info = exif::read_photo_info(&a.photo)?;
+    let sensor_override = a.sensor.as_deref().map(parse_sensor_mm).transpose()?;
+    let k = sensor::intrinsics_for_photo(&info, sensor_override)?;
+    let t = a.offset.offset().apply(info.time_utc);
+    let eph = Ephemeris::from_paths(&a.orbit.tle_paths()).context("loading TLEs")?;
+    let state = eph.state_at(t, a.orbit.max_gap())?;
+    let tex_path = a
+        .texture
+        .clone()
+        .unwrap_or_else(|| bundled("textures/BlackMarble_VIIRS_4096x2048.jpg"));
+    let texture = Texture::load(&tex_path)?;
+    let mode: OrientationMode = a.mode.parse()?;
+    let cfg = SearchConfig {
+        mode,
+        yaw: parse_range(&a.yaw, "yaw")?,
+        pitch: parse_range(&a.pitch, "pitch")?,
+        roll: parse_range(&a.roll, "roll")?,
+        render_long_side: a.long_side,
+        alpha: 0.0,
+        ..SearchConfig::default()
+    };
+    let scene = Scene {
+        intrinsics: k,
+        earth,
+        position_ecef_m: state.pos_ecef_m,
+        velocity_ecef_m_s: state.vel_ecef_m_s,
+        texture: &texture,
+    };
+    let bytes =
+        std::fs::read(&a.photo).with_context(|| format!("reading {}", a.photo.display()))?;
+    let tex_id = format!(
+        "{}:{}",
+        tex_path.display(),
+        std::fs::metadata(&tex_path).map(|m| m.len()).unwrap_or(0)
+    );
+    let hash = search::inputs_hash(&bytes, &scene, &tex_id, &cfg);
+    let cache = a.out.join("orientation.json");
+    let started = std::time::Instant::now();
+    let result = match (a.force, search::load_cache(&cache, &hash)) {
+        (false, Some(r)) => {
+            println!("cached          {}", cache.display());
+            r
+        }
+        _ => {
+            let photo = image::open(&a.photo)
+                .with_context(|| format!("decoding {}", a.photo.display()))?
+                .to_luma8();
+            let (w, h) = search::search_size(k.width_px, k.height_px, a.long_side);
+            let gray = search::prepare_photo(&photo, w, h);
+            let r = search::search(&scene, &gray, &cfg, None)?;
+            search::save_cache(&cache, &hash, &r)?;
+            r
+        }
+    };
+    let b = result.best;
+    println!(
+        "pointing        yaw {:.2} pitch {:.2} roll {:.2} deg ({:?} mode)",
+        b.yaw_deg, b.pitch_deg, b.roll_deg, result.mode
+    );
+    println!(
+        "score           SSIM {:.4} (coarse best {:.4} at yaw {:.1} pitch {:.1})",
+        b.ssim, result.coarse_best.ssim, result.coarse_best.yaw_deg, result.coarse_best.pitch_deg
+    );
+    println!(
+        "renders         {} in {:.1} s",
+        result.evaluations,
+        started.elapsed().as_secs_f64()
+    );
+    println!("wrote           {}", cache.display());
+    Ok(())
+}
