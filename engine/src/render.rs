@@ -230,24 +230,35 @@ pub fn srgb_encode(x: f32) -> f32 {
 }
 
 impl Render {
-    /// 8-bit sRGB grey image of the render.
+    /// Number of pixels `width × height`.
+    fn pixel_count(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+
+    /// 8-bit sRGB grey image of the render. (A `luminance` buffer of the
+    /// wrong length — the fields are public — is cut or padded with black.)
     pub fn to_gray8(&self) -> image::GrayImage {
-        let data = self
+        let mut data: Vec<u8> = self
             .luminance
             .par_iter()
             .map(|&l| (srgb_encode(l) * 255.0 + 0.5) as u8)
             .collect();
-        image::GrayImage::from_raw(self.width, self.height, data).expect("buffer size matches")
+        data.resize(self.pixel_count(), 0);
+        // The length now matches, so from_raw cannot fail; no panic path either way.
+        image::GrayImage::from_raw(self.width, self.height, data)
+            .unwrap_or_else(|| image::GrayImage::new(self.width, self.height))
     }
 
-    /// 16-bit sRGB grey image of the render.
+    /// 16-bit sRGB grey image of the render (see [`Render::to_gray8`]).
     pub fn to_gray16(&self) -> image::ImageBuffer<image::Luma<u16>, Vec<u16>> {
-        let data = self
+        let mut data: Vec<u16> = self
             .luminance
             .par_iter()
             .map(|&l| (srgb_encode(l) * 65535.0 + 0.5) as u16)
             .collect();
-        image::ImageBuffer::from_raw(self.width, self.height, data).expect("buffer size matches")
+        data.resize(self.pixel_count(), 0);
+        image::ImageBuffer::from_raw(self.width, self.height, data)
+            .unwrap_or_else(|| image::ImageBuffer::new(self.width, self.height))
     }
 
     /// Write the render as PNG (8 or 16 bits), atomically.
