@@ -24,9 +24,11 @@ Three graph changes make the files run correctly and fast in tract:
    min(x, 0) - log(1 + exp(-|x|)); Log(Sigmoid(x)) underflows to -inf.
 """
 import argparse
+import hashlib
 import importlib.resources
 import math
 import os
+import time
 
 import numpy as np
 import torch
@@ -142,31 +144,32 @@ def ffn():
     )
 
 
-def split_heads(x):  # [B, N, D] -> [B, H, N, d]
-    b, n, _ = x.shape
-    return x.reshape(b, n, HEADS, HEAD_DIM).transpose(1, 2)
+# Batch size is 1 (the files' I/O convention): constant reshape targets with
+# -1 for the point count keep Shape -> Gather -> Concat chains out of the graph.
+def split_heads(x):  # [1, N, D] -> [1, H, N, d]
+    return x.reshape(1, -1, HEADS, HEAD_DIM).transpose(1, 2)
 
 
-def merge_heads(x):  # [B, H, N, d] -> [B, N, D]
-    b, _, n, _ = x.shape
-    return x.transpose(1, 2).reshape(b, n, D_MODEL)
+def merge_heads(x):  # [1, H, N, d] -> [1, N, D]
+    return x.transpose(1, 2).reshape(1, -1, D_MODEL)
 
 
 class SelfBlock(nn.Module):
     def __init__(self):
         super().__init__()
-        self.Wqkv = nn.Linear(D_MODEL, 3 * D_MODEL)
+        # The checkpoint's fused Wqkv is split into three Linears at load
+        # (split_wqkv), so the graph has no 5-D reshape.
+        self.Wq = nn.Linear(D_MODEL, D_MODEL)
+        self.Wk = nn.Linear(D_MODEL, D_MODEL)
+        self.Wv = nn.Linear(D_MODEL, D_MODEL)
         self.out_proj = nn.Linear(D_MODEL, D_MODEL)
         self.ffn = ffn()
 
     def forward(self, x, cos, sin, rot):
-        b, n, _ = x.shape
-        # The checkpoint interleaves q, k, v per channel: [..., H, d, 3].
-        qkv = self.Wqkv(x).reshape(b, n, HEADS, HEAD_DIM, 3).transpose(1, 2)
-        q, k, v = qkv[..., 0], qkv[..., 1], qkv[..., 2]
+        q, k, v = split_heads(self.Wq(x)), split_heads(self.Wk(x)), split_heads(self.Wv(x))
         q = q * cos + (q @ rot) * sin
         k = k * cos + (k @ rot) * sin
-        attn = torch.softmax((q @ k.transpose(2, 3)) / math.sqrt(HEAD_DIM), dim=3)
+        attn = torch.softmax((q @ k.transpose(2, 3)) * (1.0 / math.sqrt(HEAD_DIM)), dim=3)
         message = self.out_proj(merge_heads(attn @ v))
         return x + self.ffn(torch.cat([x, message], 2))
 
@@ -227,13 +230,17 @@ class LightGlueCore(nn.Module):
         self.posenc = Posenc()
         self.transformers = nn.ModuleList([Layer() for _ in range(LAYERS)])
         self.log_assignment = nn.ModuleList([Assignment() for _ in range(LAYERS)])
-        self.register_buffer("R", rotate_half_matrix(), persistent=False)
+        # Persistent, so the exporter stores it once as an initializer (not in the checkpoint).
+        self.register_buffer("R", rotate_half_matrix())
 
     def rotary(self, kpts):
         proj = self.posenc.Wr(kpts)  # [B, N, d/2]
         # Each frequency is used for a pair of channels.
-        cos = torch.cos(proj).repeat_interleave(2, dim=2)[:, None]
-        sin = torch.sin(proj).repeat_interleave(2, dim=2)[:, None]
+        # (a stack + constant reshape rather than repeat_interleave, which exports
+        # as Tile with a shape-computing subgraph)
+        cos, sin = torch.cos(proj), torch.sin(proj)
+        cos = torch.stack([cos, cos], dim=3).reshape(1, 1, -1, HEAD_DIM)
+        sin = torch.stack([sin, sin], dim=3).reshape(1, 1, -1, HEAD_DIM)
         return cos, sin
 
     def forward(self, kpts0, kpts1, desc0, desc1):
@@ -274,7 +281,7 @@ class LightGlueExport(nn.Module):
         super().__init__()
         self.lg = LightGlueCore()
         state = torch.load(weights_file("disk_lightglue.pth"), map_location="cpu")
-        state = {rename(k): v for k, v in state.items()}
+        state = split_wqkv({rename(k): v for k, v in state.items()})
         # token_confidence heads serve early stopping only, which is off.
         state = {k: v for k, v in state.items() if not k.startswith("token_confidence")}
         # The checkpoint also holds one scalar `log_assignment.{i}.r` per layer (all 1.0),
@@ -282,11 +289,26 @@ class LightGlueExport(nn.Module):
         # strict=False and ignores it too).
         state = {k: v for k, v in state.items() if not (k.startswith("log_assignment.") and k.endswith(".r"))}
         missing, unexpected = self.lg.load_state_dict(state, strict=False)
+        missing = [k for k in missing if k != "R"]  # built here, not in the checkpoint
         if missing or unexpected:
             raise SystemExit(f"weights do not fit: missing {missing}, unexpected {unexpected}")
 
     def forward(self, kpts0, kpts1, desc0, desc1):
         return self.lg(kpts0, kpts1, desc0, desc1)
+
+
+def split_wqkv(state):
+    """The checkpoint's Wqkv output channels are ordered [head, channel, (q, k, v)]:
+    channel (h * d + j) * 3 + c. Splits it into Wq, Wk, Wv of [h * d + j]."""
+    out = {}
+    for key, value in state.items():
+        if ".self_attn.Wqkv." in key:
+            parts = value.reshape(D_MODEL, 3, *value.shape[1:])
+            for c, name in enumerate("qkv"):
+                out[key.replace(".Wqkv.", f".W{name}.")] = parts[:, c].contiguous()
+        else:
+            out[key] = value
+    return out
 
 
 def rename(key):
@@ -367,35 +389,200 @@ def check(model, path, feeds):
         return
     with torch.no_grad():
         want = model(*[torch.from_numpy(v) for v in feeds.values()])
-    got = ort.InferenceSession(path, providers=["CPUExecutionProvider"]).run(None, feeds)
-    for w, g_ in zip(want, got):
+    sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+    got = sess.run(None, feeds)
+    for out, w, g_ in zip(sess.get_outputs(), want, got):
         w = w.numpy()
         if w.dtype.kind == "f":
-            print(f"  {os.path.basename(path)}: max abs diff {np.abs(w - g_).max():.3e}")
+            print(f"  check {os.path.basename(path)} {out.name} vs torch: max abs diff {np.abs(w - g_).max():.3e}")
         else:
-            print(f"  {os.path.basename(path)}: integer outputs equal: {bool((w == g_).all())}")
+            print(f"  check {os.path.basename(path)} {out.name} vs torch: equal {bool((w == g_).all())}")
+
+
+# ---------------------------------------------------------------------------
+# --compare-with: rerunnable check of exported files against a reference export
+# folder (the shipped models) and its ref/ vectors. numpy + onnxruntime only
+# (the PNG test image is decoded with zlib from the standard library).
+
+
+def read_png_rgb8(path):
+    """Decodes an 8-bit RGB, non-interlaced PNG into uint8 [H, W, 3]."""
+    import struct
+    import zlib
+
+    data = open(path, "rb").read()
+    if data[:8] != b"\x89PNG\r\n\x1a\n":
+        raise SystemExit(f"{path}: not a PNG file")
+    pos, idat, header = 8, [], None
+    while pos < len(data):
+        (length,) = struct.unpack(">I", data[pos : pos + 4])
+        kind, body = data[pos + 4 : pos + 8], data[pos + 8 : pos + 8 + length]
+        if kind == b"IHDR":
+            header = struct.unpack(">IIBBBBB", body)
+        elif kind == b"IDAT":
+            idat.append(body)
+        pos += 12 + length
+    w, h, depth, colour, _, _, interlace = header
+    if (depth, colour, interlace) != (8, 2, 0):
+        raise SystemExit(f"{path}: only 8-bit RGB non-interlaced PNG is supported")
+    raw = np.frombuffer(zlib.decompress(b"".join(idat)), np.uint8).reshape(h, 1 + 3 * w)
+    out = np.zeros((h, 3 * w), np.int32)
+    prev = np.zeros(3 * w, np.int32)
+    for y in range(h):
+        f, line = raw[y, 0], raw[y, 1:].astype(np.int32)
+        if f == 0:
+            cur = line
+        elif f == 1:  # Sub: running sum per channel
+            cur = np.cumsum(line.reshape(w, 3), axis=0).reshape(-1) % 256
+        elif f == 2:  # Up
+            cur = (line + prev) % 256
+        else:  # Average or Paeth: sequential over pixels
+            cur = line.copy()
+            left = np.zeros(3, np.int32)
+            upleft = np.zeros(3, np.int32)
+            for x in range(w):
+                up = prev[3 * x : 3 * x + 3]
+                if f == 3:
+                    pred = (left + up) // 2
+                else:
+                    pa, pb, pc = np.abs(up - upleft), np.abs(left - upleft), np.abs(left + up - 2 * upleft)
+                    pred = np.where((pa <= pb) & (pa <= pc), left, np.where(pb <= pc, up, upleft))
+                cur[3 * x : 3 * x + 3] = (line[3 * x : 3 * x + 3] + pred) % 256
+                left, upleft = cur[3 * x : 3 * x + 3], up
+        out[y] = cur
+        prev = cur
+    return out.reshape(h, w, 3).astype(np.uint8)
+
+
+def disk_keypoints(heatmap, n, window=5):
+    """DISK post-processing as the engine does it: a pixel strictly greater
+    than every other value of its window, value > 0, not within window//2
+    px of the border; the top n by value (descending). Returns int32 [n, 2]
+    (x = column, y = row) and the values."""
+    r = window // 2
+    hm = heatmap.reshape(heatmap.shape[-2:])
+    h, w = hm.shape
+    padded = np.pad(hm, r, constant_values=-np.inf)
+    is_max = hm > 0
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            if dy or dx:
+                is_max &= hm > padded[r + dy : r + dy + h, r + dx : r + dx + w]
+    is_max[:r], is_max[h - r :], is_max[:, :r], is_max[:, w - r :] = False, False, False, False
+    ys, xs = np.nonzero(is_max)
+    vals = hm[ys, xs]
+    order = np.argsort(-vals, kind="stable")[:n]
+    return np.stack([xs[order], ys[order]], 1).astype(np.int32), vals[order]
+
+
+def run_onnx(path, feeds):
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+    names = [o.name for o in sess.get_outputs()]
+    return dict(zip(names, sess.run(None, feeds)))
+
+
+def max_abs(a, b):
+    return float(np.abs(a.astype(np.float64) - b.astype(np.float64)).max())
+
+
+def compare_with(outdir, refdir_models, refdir_vectors):
+    """Prints max abs differences of OUTDIR's files vs the reference vectors
+    and vs the same-named files in refdir_models, on the same inputs.
+    Returns False if a check that must hold exactly fails."""
+    ok = True
+    print(f"== compare {outdir} with {refdir_models} (vectors: {refdir_vectors})")
+    vec = lambda name: np.load(os.path.join(refdir_vectors, name))
+
+    # DISK at 640x640 on the test image.
+    rgb = read_png_rgb8(os.path.join(refdir_vectors, "test_640.png"))
+    image = {"image": (rgb.astype(np.float32) / 255.0).transpose(2, 0, 1)[None].copy()}
+    ours = run_onnx(os.path.join(outdir, "disk_dense.onnx"), image)
+    theirs = run_onnx(os.path.join(refdir_models, "disk_dense.onnx"), image)
+    ref_hm = vec("disk_640_heatmap.npy")
+    ref_kp, ref_sc = vec("disk_640_top1024_kpts_xy.npy"), vec("disk_640_top1024_scores.npy")
+    ref_desc = vec("disk_640_top1024_desc_l2.npy")
+    kp, sc = disk_keypoints(ours["heatmap"], len(ref_kp))
+    same_set = {tuple(p) for p in kp} == {tuple(p) for p in ref_kp}
+    same_order = kp.shape == ref_kp.shape and bool((kp == ref_kp).all())
+    desc = ours["descriptors"][0][:, ref_kp[:, 1], ref_kp[:, 0]].T
+    desc = desc / np.linalg.norm(desc, axis=1, keepdims=True)
+    print(f"disk_dense 640 vs ref: heatmap max abs {max_abs(ours['heatmap'], ref_hm):.3e}; "
+          f"top-{len(ref_kp)} keypoints: same set {same_set}, same order {same_order}; "
+          f"their scores max abs {max_abs(sc, ref_sc) if same_order else float('nan'):.3e}; "
+          f"L2 descriptors at the ref keypoints max abs {max_abs(desc, ref_desc):.3e}, "
+          f"min cosine {float((desc * ref_desc).sum(1).min()):.7f}")
+    print(f"disk_dense 640 vs {refdir_models}/disk_dense.onnx: heatmap max abs "
+          f"{max_abs(ours['heatmap'], theirs['heatmap']):.3e}, descriptors max abs "
+          f"{max_abs(ours['descriptors'], theirs['descriptors']):.3e}")
+    # Tolerances of ref/README.md (those seen between tract and these vectors).
+    ok &= same_set and max_abs(ours["heatmap"], ref_hm) <= 1e-2 and float((desc * ref_desc).sum(1).min()) >= 0.99999
+
+    # LightGlue at N = M = 512.
+    feeds = {k: vec(f"lg_512_{k}.npy") for k in ("kpts0", "kpts1", "desc0", "desc1")}
+    ref = {k: vec(f"lg_512_{k}.npy") for k in ("scores", "matches0", "mscores0")}
+
+    def lg_line(label, a, b):
+        valid = lambda o: int(((o["matches0"] >= 0) & (o["mscores0"] > 0.1)).sum())
+        equal = bool((a["matches0"] == b["matches0"]).all())
+        print(f"{label}: scores max abs {max_abs(a['scores'], b['scores']):.3e}, "
+              f"exp(scores) max abs {max_abs(np.exp(a['scores']), np.exp(b['scores'])):.3e}, "
+              f"mscores0 max abs {max_abs(a['mscores0'], b['mscores0']):.3e}, "
+              f"matches0 identical {equal}, valid matches {valid(a)} / {valid(b)}")
+        return equal, max_abs(a["mscores0"], b["mscores0"])
+
+    for name in ("lightglue_disk.onnx", "lightglue_disk_fp16w.onnx"):
+        mine = os.path.join(outdir, name)
+        if not os.path.exists(mine):
+            print(f"{name}: not in {outdir}, skipped")
+            continue
+        ours = run_onnx(mine, feeds)
+        equal, ms = lg_line(f"{name} 512 vs ref (shipped fp32 outputs)", ours, ref)
+        # fp16 weights move mscores0 by ~1e-3 vs the fp32 reference; fp32 must be within 1e-4.
+        ok &= equal and (ms <= 1e-4 or "fp16" in name)
+        other = os.path.join(refdir_models, name)
+        if os.path.exists(other):
+            equal, ms = lg_line(f"{name} 512 vs {other}", ours, run_onnx(other, feeds))
+            ok &= equal and ms <= 1e-4
+            # N != M (dynamic axes): the first 300 points of image 0 against all 512 of image 1.
+            cut = {k: (v[:, :300] if k.endswith("0") else v) for k, v in feeds.items()}
+            equal, ms = lg_line(f"{name} N=300 M=512 vs {other}", run_onnx(mine, cut), run_onnx(other, cut))
+            ok &= equal and ms <= 1e-4
+    return ok
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("outdir")
-    ap.add_argument("--check", action="store_true")
+    ap.add_argument("--check", action="store_true", help="compare each export with the PyTorch module (random inputs)")
+    ap.add_argument("--compare-with", metavar="DIR", help="compare OUTDIR's files with the same-named files in DIR and with the reference vectors")
+    ap.add_argument("--ref", metavar="DIR", help="reference vectors (.npy + test_640.png); default DIR/ref of --compare-with")
+    ap.add_argument("--no-export", action="store_true", help="do not export; only run --compare-with on the files already in OUTDIR")
     a = ap.parse_args()
     os.makedirs(a.outdir, exist_ok=True)
     disk_path = os.path.join(a.outdir, "disk_dense.onnx")
     lg_path = os.path.join(a.outdir, "lightglue_disk.onnx")
     lg16_path = os.path.join(a.outdir, "lightglue_disk_fp16w.onnx")
-    disk, disk_feeds = export_disk(disk_path)
-    lg, lg_feeds = export_lightglue(lg_path)
-    to_fp16_weights(lg_path, lg16_path)
-    if a.check:
-        check(disk, disk_path, disk_feeds)
-        check(lg, lg_path, lg_feeds)
-    for p in (disk_path, lg_path, lg16_path):
-        import hashlib
-
-        with open(p, "rb") as f:
-            print(f"{p}: {os.path.getsize(p)} bytes, sha256 {hashlib.sha256(f.read()).hexdigest()}")
+    if not a.no_export:
+        t0 = time.time()
+        disk, disk_feeds = export_disk(disk_path)
+        lg, lg_feeds = export_lightglue(lg_path)
+        to_fp16_weights(lg_path, lg16_path)
+        print(f"export took {time.time() - t0:.1f} s")
+        if a.check:
+            check(disk, disk_path, disk_feeds)
+            check(lg, lg_path, lg_feeds)
+            check(lg, lg16_path, lg_feeds)
+        for p in (disk_path, lg_path, lg16_path):
+            with open(p, "rb") as f:
+                print(f"{p}: {os.path.getsize(p)} bytes, sha256 {hashlib.sha256(f.read()).hexdigest()}")
+    if a.compare_with:
+        t0 = time.time()
+        ok = compare_with(a.outdir, a.compare_with, a.ref or os.path.join(a.compare_with, "ref"))
+        print(f"comparison took {time.time() - t0:.1f} s: {'OK' if ok else 'FAILED'}")
+        if not ok:
+            raise SystemExit(1)
 
 
 if __name__ == "__main__":
