@@ -11,17 +11,7 @@ use std::hint::black_box;
 
 /// splitmix64 values in [0, 1).
 fn noise(n: usize, seed: u64) -> Vec<f32> {
-    let mut z = seed;
-    (0..n)
-        .map(|_| {
-            z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut x = z;
-            x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            x ^= x >> 31;
-            (x >> 40) as f32 / (1u64 << 24) as f32
-        })
-        .collect()
+    issgeo::testing::uniform_f32(n, seed)
 }
 
 /// Box blur of radius `r` along rows then columns (edges clamped).

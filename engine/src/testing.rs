@@ -44,3 +44,29 @@ pub fn shared_data(rel: &str) -> Option<PathBuf> {
 pub fn repo_data(rel: &str) -> PathBuf {
     repo_root().join("data").join(rel)
 }
+
+/// One step of splitmix64: the small deterministic generator the tests and
+/// benches share (no global state; the caller owns `state`).
+pub fn splitmix64(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut x = *state;
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}
+
+/// `n` splitmix64 values in [0, 1) as f64 (53-bit mantissa), deterministic for a seed.
+pub fn uniform_f64(n: usize, seed: u64) -> Vec<f64> {
+    let mut z = seed;
+    (0..n)
+        .map(|_| (splitmix64(&mut z) >> 11) as f64 / (1u64 << 53) as f64)
+        .collect()
+}
+
+/// `n` splitmix64 values in [0, 1) as f32 (24-bit mantissa), deterministic for a seed.
+pub fn uniform_f32(n: usize, seed: u64) -> Vec<f32> {
+    let mut z = seed;
+    (0..n)
+        .map(|_| (splitmix64(&mut z) >> 40) as f32 / (1u64 << 24) as f32)
+        .collect()
+}

@@ -611,17 +611,7 @@ mod tests {
 
     /// splitmix64 values in [0, 1).
     fn uniform(n: usize, seed: u64) -> Vec<f64> {
-        let mut z = seed;
-        (0..n)
-            .map(|_| {
-                z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-                let mut x = z;
-                x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-                x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-                x ^= x >> 31;
-                (x >> 11) as f64 / (1u64 << 53) as f64
-            })
-            .collect()
+        crate::testing::uniform_f64(n, seed)
     }
 
     fn random_points(n: usize, seed: u64, w: f64, h: f64) -> Vec<(f64, f64)> {
