@@ -18,6 +18,7 @@ pub mod io;
 pub mod matcher;
 pub mod orbit;
 pub mod orientation;
+pub mod pipeline;
 pub mod raycast;
 pub mod render;
 #[doc(hidden)]

@@ -1,0 +1,494 @@
+//! The experiment configuration (`exp.toml`): one timelapse, every setting of
+//! every stage. Degrees, millimetres, kilometres and seconds live here, at
+//! the edge, with the unit in the key's name; the stages convert to SI.
+//!
+//! Every key has a default, so an empty file is a valid experiment that
+//! processes whatever is in `raw/`. Unknown keys are errors that name the key
+//! (a misspelt `pich_deg` must not silently fall back to a default).
+//! `issgeo config --explain` prints [`EXAMPLE`], the documented file whose
+//! values are the defaults (a test keeps the two equal).
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::camera::OrientationMode;
+use crate::orientation::search::SearchConfig;
+use crate::{Error, Result};
+
+/// The documented example configuration (values = the defaults).
+pub const EXAMPLE: &str = include_str!("exp.example.toml");
+
+/// The whole experiment.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExperimentConfig {
+    pub experiment: ExperimentSection,
+    pub time: TimeSection,
+    pub camera: CameraSection,
+    pub orbit: OrbitSection,
+    pub paths: PathsSection,
+    pub search: SearchConfig,
+    pub refine: RefineSection,
+    pub matcher: MatcherSection,
+    pub gcp: GcpSection,
+    pub georef: GeorefSection,
+}
+
+/// Which photos belong to the timelapse.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExperimentSection {
+    /// Mission prefix of the photo IDs, e.g. "ISS067" (empty: any mission).
+    pub mission: String,
+    /// First and last frame number of the timelapse (inclusive; 0 = open).
+    /// A number in the range without a photo is reported as a missing frame.
+    pub first: u64,
+    pub last: u64,
+    /// Folder with the photos, relative to the experiment folder.
+    pub raw_dir: PathBuf,
+}
+
+impl Default for ExperimentSection {
+    fn default() -> Self {
+        ExperimentSection {
+            mission: String::new(),
+            first: 0,
+            last: 0,
+            raw_dir: PathBuf::from("raw"),
+        }
+    }
+}
+
+/// Offsets added to the EXIF time of every photo (the camera clock is often
+/// off by whole hours, the time zone, and by seconds).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimeSection {
+    pub offset_s: f64,
+    pub offset_min: f64,
+    pub offset_h: f64,
+    /// Also estimate the residual camera-clock offset from the matches of
+    /// the whole timelapse (reported with its uncertainty in `clock.json`).
+    pub estimate_clock: bool,
+}
+
+/// Overrides of what EXIF and the sensor table say.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraSection {
+    /// Sensor width and height in mm (default: from the camera model).
+    pub sensor_mm: Option<[f64; 2]>,
+    /// Focal length in mm (default: EXIF FocalLength).
+    pub focal_mm: Option<f64>,
+    /// Radial distortion start value (see `camera::Intrinsics::k1`).
+    pub k1: f64,
+}
+
+/// Orbit and Earth model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OrbitSection {
+    /// TLE / OMM files or folders, relative to the experiment folder
+    /// (empty: the TLEs bundled with issgeo).
+    pub tle: Vec<PathBuf>,
+    /// Largest accepted gap between a photo time and the closest TLE epoch.
+    pub max_gap_days: f64,
+    /// "wgs84" or "sphere" (the paper's R = 6371 km).
+    pub earth: String,
+}
+
+impl Default for OrbitSection {
+    fn default() -> Self {
+        OrbitSection {
+            tle: Vec::new(),
+            max_gap_days: crate::orbit::DEFAULT_MAX_GAP_DAYS,
+            earth: "wgs84".into(),
+        }
+    }
+}
+
+impl OrbitSection {
+    pub fn earth_model(&self) -> Result<crate::earth::EarthModel> {
+        match self.earth.to_ascii_lowercase().as_str() {
+            "wgs84" => Ok(crate::earth::EarthModel::Wgs84),
+            "sphere" => Ok(crate::earth::EarthModel::PAPER_SPHERE),
+            other => Err(Error::param(
+                "orbit.earth",
+                format!("'{other}' is neither 'wgs84' nor 'sphere'"),
+            )),
+        }
+    }
+}
+
+/// Inputs other than the photos.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PathsSection {
+    /// Night-lights texture (default: the bundled Black Marble 4096×2048).
+    pub texture: Option<PathBuf>,
+    /// Folder with the DISK and LightGlue ONNX files (default: bundled).
+    pub models: Option<PathBuf>,
+    /// Optional DEM for terrain-aware ray casting.
+    pub dem: Option<PathBuf>,
+}
+
+/// Refinement of the pointing beyond the grid (least squares on matches).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefineSection {
+    /// Refine yaw/pitch/roll by least squares on the matched rays.
+    pub enabled: bool,
+    pub fit_roll: bool,
+    /// Fit a focal-length scale (EXIF focal lengths are rounded).
+    pub fit_focal: bool,
+    /// Fit radial distortion k1 (wide lenses).
+    pub fit_k1: bool,
+    /// Re-render and re-match rounds.
+    pub rounds: usize,
+    /// Long side of the refinement renders, px.
+    pub render_long_side: u32,
+    /// Reprojection error above which a match is an outlier, photo px.
+    pub outlier_px: f64,
+    /// Fixed pointing (degrees) instead of the search, when all three are given.
+    pub yaw_deg: Option<f64>,
+    pub pitch_deg: Option<f64>,
+    pub roll_deg: Option<f64>,
+}
+
+impl Default for RefineSection {
+    fn default() -> Self {
+        RefineSection {
+            enabled: true,
+            fit_roll: true,
+            fit_focal: true,
+            fit_k1: false,
+            rounds: 3,
+            render_long_side: 1024,
+            outlier_px: 6.0,
+            yaw_deg: None,
+            pitch_deg: None,
+            roll_deg: None,
+        }
+    }
+}
+
+/// Learned matching (DISK + LightGlue).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MatcherSection {
+    /// Long side of the images the detector sees, px.
+    pub long_side: u32,
+    pub max_keypoints: usize,
+    /// LightGlue score threshold.
+    pub match_threshold: f32,
+    /// RANSAC inlier threshold, render px.
+    pub ransac_px: f64,
+}
+
+impl Default for MatcherSection {
+    fn default() -> Self {
+        MatcherSection {
+            long_side: 1024,
+            max_keypoints: 1024,
+            match_threshold: 0.1,
+            ransac_px: 3.0,
+        }
+    }
+}
+
+/// How GCPs are made.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum GcpMode {
+    /// Dense GCPs from the camera fitted to the frame's matches.
+    #[default]
+    Camera,
+    /// The paper's path: a fixed grid of photo pixels through a polynomial
+    /// photo → render model, ray-cast from the render's camera.
+    Grid,
+}
+
+/// GCP generation and filtering.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GcpSection {
+    pub mode: GcpMode,
+    /// Grid mode: columns × rows of the photo grid.
+    pub grid_cols: u32,
+    pub grid_rows: u32,
+    /// Grid mode: degree of the photo → render polynomial.
+    pub poly_degree: u32,
+    /// Camera mode: number of dense GCPs aimed for.
+    pub dense_target: usize,
+    /// Largest viewing angle from the vertical of a GCP, degrees.
+    pub max_view_angle_deg: f64,
+    /// Temporal filter: polynomial degree in time, sigma rule, on/off.
+    pub temporal: bool,
+    pub temporal_degree: u32,
+    pub temporal_sigma: f64,
+    /// Spatial filter: a GCP needs `spatial_min_neighbours` others within
+    /// `spatial_radius_km` (0 = off).
+    pub spatial_radius_km: f64,
+    pub spatial_min_neighbours: usize,
+    /// Reject GCPs that fold the triangulation (image vs ground orientation).
+    pub fold_filter: bool,
+}
+
+impl Default for GcpSection {
+    fn default() -> Self {
+        GcpSection {
+            mode: GcpMode::Camera,
+            grid_cols: 40,
+            grid_rows: 27,
+            poly_degree: 2,
+            dense_target: 1500,
+            max_view_angle_deg: 75.0,
+            temporal: true,
+            temporal_degree: 2,
+            temporal_sigma: 3.0,
+            spatial_radius_km: 0.0,
+            spatial_min_neighbours: 1,
+            fold_filter: true,
+        }
+    }
+}
+
+/// The first georeferencing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GeorefSection {
+    /// TPS regularisation λ (0 = interpolating, like `gdalwarp -tps`).
+    pub lambda: f64,
+    /// "bilinear" or "nearest".
+    pub resampling: String,
+    /// Largest interpolation error of the warp mesh, px.
+    pub max_error_px: f64,
+    /// Write a comparison PNG every N frames (0 = never).
+    pub compare_every: usize,
+    /// Also write the per-pixel geolocation arrays (`gdalwarp -geoloc`).
+    pub geoloc: bool,
+}
+
+impl Default for GeorefSection {
+    fn default() -> Self {
+        GeorefSection {
+            lambda: 0.0,
+            resampling: "bilinear".into(),
+            max_error_px: 0.125,
+            compare_every: 10,
+            geoloc: true,
+        }
+    }
+}
+
+impl ExperimentConfig {
+    /// Parse a TOML text; `path` names the file in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<ExperimentConfig> {
+        let cfg: ExperimentConfig = toml::from_str(text).map_err(|e| {
+            let at = e
+                .span()
+                .map(|s| line_of(text, s.start))
+                .map(|l| format!("line {l}"))
+                .unwrap_or_else(|| "config".into());
+            Error::decode_at(path, at, e.message().to_string())
+        })?;
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    /// Read and parse `exp.toml`.
+    pub fn load(path: &Path) -> Result<ExperimentConfig> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Values that parse but make no sense.
+    pub fn validate(&self, path: &Path) -> Result<()> {
+        let bad = |key: &str, msg: String| Err(Error::decode_at(path, key.to_string(), msg));
+        let e = &self.experiment;
+        if e.first != 0 && e.last != 0 && e.first > e.last {
+            return bad(
+                "experiment.first",
+                format!("first {} is after last {}", e.first, e.last),
+            );
+        }
+        let t = &self.time;
+        for (k, v) in [
+            ("time.offset_s", t.offset_s),
+            ("time.offset_min", t.offset_min),
+            ("time.offset_h", t.offset_h),
+        ] {
+            if !v.is_finite() {
+                return bad(k, format!("{v} is not a number"));
+            }
+        }
+        if let Some([w, h]) = self.camera.sensor_mm {
+            if !(w > 0.0 && h > 0.0 && w.is_finite() && h.is_finite()) {
+                return bad("camera.sensor_mm", format!("[{w}, {h}] must be > 0"));
+            }
+        }
+        if let Some(f) = self.camera.focal_mm {
+            if !(f > 0.0 && f.is_finite()) {
+                return bad("camera.focal_mm", format!("{f} must be > 0"));
+            }
+        }
+        if !(self.orbit.max_gap_days > 0.0) {
+            return bad(
+                "orbit.max_gap_days",
+                format!("{} must be > 0", self.orbit.max_gap_days),
+            );
+        }
+        self.orbit
+            .earth_model()
+            .map_err(|e| Error::decode_at(path, "orbit.earth".to_string(), e.to_string()))?;
+        if !matches!(self.georef.resampling.as_str(), "bilinear" | "nearest") {
+            return bad(
+                "georef.resampling",
+                format!(
+                    "'{}' is neither 'bilinear' nor 'nearest'",
+                    self.georef.resampling
+                ),
+            );
+        }
+        if !(self.georef.lambda >= 0.0 && self.georef.lambda.is_finite()) {
+            return bad(
+                "georef.lambda",
+                format!("{} must be ≥ 0", self.georef.lambda),
+            );
+        }
+        if !(1..=3).contains(&self.gcp.poly_degree) {
+            return bad(
+                "gcp.poly_degree",
+                format!("{} is outside 1..=3", self.gcp.poly_degree),
+            );
+        }
+        if self.gcp.grid_cols < 2 || self.gcp.grid_rows < 2 {
+            return bad("gcp.grid_cols", "the grid needs at least 2×2 points".into());
+        }
+        if !(self.gcp.max_view_angle_deg > 0.0 && self.gcp.max_view_angle_deg < 90.0) {
+            return bad(
+                "gcp.max_view_angle_deg",
+                format!("{} is outside (0, 90)", self.gcp.max_view_angle_deg),
+            );
+        }
+        if self.refine.rounds == 0 && self.refine.enabled {
+            return bad("refine.rounds", "must be ≥ 1 when refine is enabled".into());
+        }
+        let fixed = [
+            self.refine.yaw_deg,
+            self.refine.pitch_deg,
+            self.refine.roll_deg,
+        ];
+        let n_fixed = fixed.iter().filter(|v| v.is_some()).count();
+        if n_fixed != 0 && n_fixed != 3 {
+            return bad(
+                "refine.yaw_deg",
+                "a fixed pointing needs all of yaw_deg, pitch_deg and roll_deg".into(),
+            );
+        }
+        Ok(())
+    }
+
+    /// The time offset of `[time]`.
+    pub fn time_offset(&self) -> crate::camera::TimeOffset {
+        crate::camera::TimeOffset {
+            seconds: self.time.offset_s,
+            minutes: self.time.offset_min,
+            hours: self.time.offset_h,
+        }
+    }
+
+    /// The fixed pointing of `[refine]`, when one is given.
+    pub fn fixed_pointing(&self, mode: OrientationMode) -> Option<crate::camera::Pointing> {
+        match (
+            self.refine.yaw_deg,
+            self.refine.pitch_deg,
+            self.refine.roll_deg,
+        ) {
+            (Some(y), Some(p), Some(r)) => {
+                Some(crate::camera::Pointing::from_degrees(y, p, r, mode))
+            }
+            _ => None,
+        }
+    }
+
+    /// The configuration as TOML (what a run used, for the record).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| Error::param("config", e.to_string()))
+    }
+}
+
+/// 1-based line of byte offset `at` in `text`.
+fn line_of(text: &str, at: usize) -> usize {
+    text.as_bytes()[..at.min(text.len())]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
+        + 1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(s: &str) -> Result<ExperimentConfig> {
+        ExperimentConfig::from_toml_str(s, Path::new("exp.toml"))
+    }
+
+    #[test]
+    fn empty_file_is_the_defaults() {
+        assert_eq!(parse("").unwrap(), ExperimentConfig::default());
+    }
+
+    #[test]
+    fn the_documented_example_is_the_defaults() {
+        // `issgeo config --explain` prints EXAMPLE: it must not drift from the code.
+        let mut example = parse(EXAMPLE).unwrap();
+        // The example shows a mission and range; everything else is default.
+        example.experiment = ExperimentSection::default();
+        assert_eq!(example, ExperimentConfig::default());
+    }
+
+    #[test]
+    fn unknown_keys_are_named() {
+        let e = parse("[search]\npich = 3\n").unwrap_err().to_string();
+        assert!(
+            e.contains("pich") && e.contains("exp.toml") && e.contains("line 2"),
+            "{e}"
+        );
+        let e = parse("[georeff]\nlambda = 1\n").unwrap_err().to_string();
+        assert!(e.contains("georeff"), "{e}");
+        let e = parse("[gcp]\nmode = \"polygon\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("polygon"), "{e}");
+    }
+
+    #[test]
+    fn nonsense_values_are_named() {
+        for (text, key) in [
+            ("[experiment]\nfirst = 9\nlast = 3\n", "experiment.first"),
+            ("[orbit]\nearth = \"flat\"\n", "orbit.earth"),
+            ("[georef]\nresampling = \"cubic\"\n", "georef.resampling"),
+            ("[camera]\nsensor_mm = [36.0, -1.0]\n", "camera.sensor_mm"),
+            ("[refine]\nyaw_deg = 3.0\n", "refine.yaw_deg"),
+            ("[gcp]\npoly_degree = 7\n", "gcp.poly_degree"),
+        ] {
+            let e = parse(text).unwrap_err().to_string();
+            assert!(e.contains(key), "{text}: {e}");
+        }
+    }
+
+    #[test]
+    fn round_trip_through_toml() {
+        let mut c = ExperimentConfig::default();
+        c.experiment.mission = "ISS067".into();
+        c.experiment.first = 364481;
+        c.experiment.last = 364490;
+        c.camera.sensor_mm = Some([35.9, 23.9]);
+        c.gcp.mode = GcpMode::Grid;
+        let text = c.to_toml().unwrap();
+        assert_eq!(parse(&text).unwrap(), c);
+    }
+}

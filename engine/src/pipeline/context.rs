@@ -1,0 +1,143 @@
+//! Resources every stage needs, loaded once per run, and the geometry of a
+//! frame (photo time, intrinsics, ISS state) derived from its EXIF.
+
+use std::path::{Path, PathBuf};
+
+use chrono::{DateTime, Utc};
+use glam::DVec3;
+
+use super::layout::{Experiment, Frame};
+use crate::camera::{Intrinsics, PhotoInfo, intrinsics_for_photo, read_photo_info};
+use crate::earth::EarthModel;
+use crate::orbit::Ephemeris;
+use crate::texture::Texture;
+use crate::{Error, Result};
+
+/// The repository's bundled `data/` folder (defaults for a checkout).
+pub fn bundled_data(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("data")
+        .join(rel)
+}
+
+/// The repository's bundled `models/` folder.
+pub fn bundled_models() -> PathBuf {
+    crate::matcher::default_models_dir()
+}
+
+/// What the stages share.
+pub struct Context {
+    pub exp: Experiment,
+    pub earth: EarthModel,
+    pub ephemeris: Ephemeris,
+    pub max_gap: chrono::Duration,
+    pub texture_path: PathBuf,
+}
+
+impl Context {
+    /// Load the ephemeris and check the paths of an experiment. The texture
+    /// is loaded by the stages that render ([`Context::texture`]).
+    pub fn new(exp: Experiment) -> Result<Context> {
+        let cfg = &exp.config;
+        let earth = cfg.orbit.earth_model()?;
+        let tle: Vec<PathBuf> = if cfg.orbit.tle.is_empty() {
+            vec![bundled_data("tle")]
+        } else {
+            cfg.orbit.tle.iter().map(|p| exp.resolve(p)).collect()
+        };
+        let ephemeris = Ephemeris::from_paths(&tle)?;
+        let max_gap = crate::orbit::max_gap_from_days(cfg.orbit.max_gap_days)?;
+        let texture_path = cfg
+            .paths
+            .texture
+            .as_ref()
+            .map(|p| exp.resolve(p))
+            .unwrap_or_else(|| bundled_data("textures/BlackMarble_VIIRS_4096x2048.jpg"));
+        if !texture_path.is_file() {
+            return Err(Error::io(
+                &texture_path,
+                std::io::Error::new(std::io::ErrorKind::NotFound, "texture not found"),
+            ));
+        }
+        Ok(Context {
+            exp,
+            earth,
+            ephemeris,
+            max_gap,
+            texture_path,
+        })
+    }
+
+    pub fn texture(&self) -> Result<Texture> {
+        Texture::load(&self.texture_path)
+    }
+
+    /// Identity of the texture for cache hashes: path and size.
+    pub fn texture_id(&self) -> String {
+        format!(
+            "{}:{}",
+            self.texture_path.display(),
+            std::fs::metadata(&self.texture_path).map_or(0, |m| m.len())
+        )
+    }
+
+    /// The models folder.
+    pub fn models_dir(&self) -> PathBuf {
+        self.exp
+            .config
+            .paths
+            .models
+            .as_ref()
+            .map(|p| self.exp.resolve(p))
+            .unwrap_or_else(bundled_models)
+    }
+
+    /// EXIF, intrinsics, time and ISS state of a frame. `clock_offset_s` is
+    /// an estimated residual camera-clock offset added after the configured
+    /// offsets.
+    pub fn geometry(&self, frame: &Frame, clock_offset_s: f64) -> Result<FrameGeometry> {
+        let photo = frame.photo.as_ref().ok_or_else(|| {
+            Error::no_data(format!("frame {} has no photo in the raw folder", frame.id))
+        })?;
+        let info = read_photo_info(photo)?;
+        let cam = &self.exp.config.camera;
+        let mut k = intrinsics_for_photo(&info, cam.sensor_mm.map(|[w, h]| (w, h)))?;
+        if let Some(f) = cam.focal_mm {
+            k.focal_m = f / 1000.0;
+        }
+        k.k1 = cam.k1;
+        k.validate()?;
+        let t0 = self.exp.config.time_offset().apply(info.time_utc);
+        let time_utc = t0 + chrono::Duration::nanoseconds((clock_offset_s * 1e9).round() as i64);
+        let s = self.ephemeris.state_at(time_utc, self.max_gap)?;
+        Ok(FrameGeometry {
+            photo: photo.clone(),
+            info,
+            intrinsics: k,
+            time_utc,
+            position_ecef_m: s.pos_ecef_m,
+            velocity_ecef_m_s: s.vel_ecef_m_s,
+        })
+    }
+
+    /// ISS position and velocity (ECEF) at `t` + `dt_s`.
+    pub fn state_at(&self, t: DateTime<Utc>, dt_s: f64) -> Result<(DVec3, DVec3)> {
+        let t = t + chrono::Duration::nanoseconds((dt_s * 1e9).round() as i64);
+        let s = self.ephemeris.state_at(t, self.max_gap)?;
+        Ok((s.pos_ecef_m, s.vel_ecef_m_s))
+    }
+}
+
+/// A frame's photo metadata and where the ISS was.
+#[derive(Clone, Debug)]
+pub struct FrameGeometry {
+    pub photo: PathBuf,
+    pub info: PhotoInfo,
+    /// Nominal intrinsics (EXIF focal length, sensor table, configured k1).
+    pub intrinsics: Intrinsics,
+    /// EXIF time plus the configured and estimated offsets.
+    pub time_utc: DateTime<Utc>,
+    pub position_ecef_m: DVec3,
+    pub velocity_ecef_m_s: DVec3,
+}

@@ -1,0 +1,16 @@
+//! The experiment pipeline (DESIGN §2): a configuration, an experiment
+//! folder, and the stages that read the previous stages' files and write
+//! their own atomically, frame by frame, recording a per-frame status.
+//!
+//! - [`config`]: `exp.toml`.
+//! - [`layout`]: the folder, frame discovery, `status.json`.
+//! - [`context`]: what every stage loads once (ephemeris, texture, Earth).
+//! - [`stages`]: orient, simulate, match (GCPs), georef, eval.
+
+pub mod config;
+pub mod context;
+pub mod layout;
+pub mod stages;
+
+pub use config::ExperimentConfig;
+pub use layout::{Experiment, Frame, FrameId, FrameState, FrameStatus, StatusFile};
