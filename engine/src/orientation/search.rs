@@ -81,6 +81,10 @@ pub struct SearchConfig {
     pub fine_step_deg: [f64; 3],
     /// Weight of the match count in the score.
     pub alpha: f64,
+    /// Candidates of each grid (coarse, fine) whose match count is
+    /// computed, best SSIM first (matching costs ~100× an SSIM, so the
+    /// others are ranked by SSIM alone; 0 = every candidate).
+    pub match_top_k: usize,
     /// Long side of the renders the search compares, pixels.
     pub render_long_side: u32,
 }
@@ -107,6 +111,7 @@ impl Default for SearchConfig {
             fine_half_window_deg: [10.0, 5.0, 6.0],
             fine_step_deg: [2.0, 1.0, 2.0],
             alpha: 0.001,
+            match_top_k: 6,
             render_long_side: 320,
         }
     }
@@ -213,39 +218,63 @@ pub fn search(
         .resized(photo.width as u32, photo.height as u32);
     k.validate()?;
     let mut evaluations = 0usize;
-    let mut score = |y: f64, p: f64, r: f64| -> Result<Candidate> {
+    let use_matches = matches.is_some() && cfg.alpha > 0.0;
+    // SSIM of a candidate; its image is kept for a later match count.
+    let mut ssim_of = |y: f64, p: f64, r: f64| -> Result<(Candidate, GrayF32)> {
         evaluations += 1;
         let pt = Pointing::from_degrees(y, p, r, cfg.mode);
         let img = render_gray(scene, k, &pt)?;
         let s = ssim(&img.view(), &photo.view(), 1.0)?;
-        let n = match (matches, cfg.alpha > 0.0) {
-            (Some(f), true) => f(&img)?,
-            _ => 0,
-        };
-        Ok(Candidate {
-            yaw_deg: y,
-            pitch_deg: p,
-            roll_deg: r,
-            ssim: s,
-            matches: n,
-            score: s + cfg.alpha * n as f64,
-        })
+        Ok((
+            Candidate {
+                yaw_deg: y,
+                pitch_deg: p,
+                roll_deg: r,
+                ssim: s,
+                matches: 0,
+                score: s,
+            },
+            img,
+        ))
     };
-    let better = |a: &Candidate, b: &Option<Candidate>| b.is_none_or(|b| a.score > b.score);
+    // Score a grid: SSIM everywhere, then S = SSIM + α·N for the best
+    // `match_top_k` by SSIM (re-rendered for matching rather than keeping
+    // every image). Returns the best by S.
+    let score_grid = |points: &[(f64, f64, f64)],
+                      ssim_of: &mut dyn FnMut(f64, f64, f64) -> Result<(Candidate, GrayF32)>|
+     -> Result<Option<Candidate>> {
+        let mut scored = Vec::with_capacity(points.len());
+        for &(y, p, r) in points {
+            scored.push(ssim_of(y, p, r)?.0);
+        }
+        scored.sort_by(|a, b| b.ssim.total_cmp(&a.ssim));
+        if let (true, Some(f)) = (use_matches, matches) {
+            let n = if cfg.match_top_k == 0 {
+                scored.len()
+            } else {
+                cfg.match_top_k.min(scored.len())
+            };
+            for c in scored.iter_mut().take(n) {
+                let pt = Pointing::from_degrees(c.yaw_deg, c.pitch_deg, c.roll_deg, cfg.mode);
+                let img = render_gray(scene, k, &pt)?;
+                c.matches = f(&img)?;
+                c.score = c.ssim + cfg.alpha * c.matches as f64;
+            }
+        }
+        Ok(scored.into_iter().max_by(|a, b| a.score.total_cmp(&b.score)))
+    };
 
     // Coarse grid.
-    let mut best: Option<Candidate> = None;
+    let mut coarse = Vec::new();
     for &y in &cfg.yaw.values()? {
         for &p in &cfg.pitch.values()? {
             for &r in &cfg.roll.values()? {
-                let c = score(y, p, r)?;
-                if better(&c, &best) {
-                    best = Some(c);
-                }
+                coarse.push((y, p, r));
             }
         }
     }
-    let coarse_best = best.ok_or_else(|| Error::no_data("the coarse grid is empty"))?;
+    let coarse_best = score_grid(&coarse, &mut ssim_of)?
+        .ok_or_else(|| Error::no_data("the coarse grid is empty"))?;
 
     // Fine grid around the coarse best.
     let around = |centre: f64, i: usize| AngleRange {
@@ -254,22 +283,35 @@ pub fn search(
         step_deg: cfg.fine_step_deg[i],
     };
     let roll_fixed = cfg.roll.min_deg == cfg.roll.max_deg;
-    let mut best = coarse_best;
     let rolls = if roll_fixed {
         vec![coarse_best.roll_deg]
     } else {
         around(coarse_best.roll_deg, 2).values()?
     };
+    let mut fine = Vec::new();
     for &y in &around(coarse_best.yaw_deg, 0).values()? {
         for &p in &around(coarse_best.pitch_deg, 1).values()? {
             for &r in &rolls {
-                let c = score(y, p, r)?;
-                if c.score > best.score {
-                    best = c;
-                }
+                fine.push((y, p, r));
             }
         }
     }
+    let mut best = coarse_best;
+    if let Some(c) = score_grid(&fine, &mut ssim_of)? {
+        if c.score > best.score {
+            best = c;
+        }
+    }
+    // The parabolic steps compare neighbours at the best candidate's match
+    // count (counting matches at every half step would cost ~100 SSIMs each;
+    // N is piecewise constant at that scale anyway).
+    let n_best = best.matches;
+    let mut score = |y: f64, p: f64, r: f64| -> Result<Candidate> {
+        let (mut c, _) = ssim_of(y, p, r)?;
+        c.matches = n_best;
+        c.score = c.ssim + if use_matches { cfg.alpha * n_best as f64 } else { 0.0 };
+        Ok(c)
+    };
 
     // Parabolic refinement along each axis on the fine step, twice round.
     let axes = if roll_fixed { 2 } else { 3 };
@@ -481,6 +523,57 @@ mod tests {
         assert!((r.best.yaw_deg - 12.37).abs() < 0.1, "{:?}", r.best);
         assert!((r.best.pitch_deg - 43.62).abs() < 0.1, "{:?}", r.best);
         assert!(r.best.score >= r.coarse_best.score);
+    }
+
+    #[test]
+    fn match_counts_only_for_the_top_k_and_they_can_change_the_winner() {
+        let tex = texture();
+        let sc = scene(&tex);
+        let (w, h) = search_size(640, 426, 160);
+        let k = sc.intrinsics.resized(w, h);
+        let truth = Pointing::from_degrees(10.0, 40.0, 0.0, OrientationMode::North);
+        let photo = render_gray(&sc, k, &truth).unwrap();
+        let cfg = SearchConfig {
+            yaw: AngleRange {
+                min_deg: -20.0,
+                max_deg: 40.0,
+                step_deg: 10.0,
+            },
+            pitch: AngleRange {
+                min_deg: 30.0,
+                max_deg: 50.0,
+                step_deg: 10.0,
+            },
+            fine_half_window_deg: [2.0, 2.0, 0.0],
+            fine_step_deg: [2.0, 2.0, 1.0],
+            render_long_side: 160,
+            alpha: 0.01,
+            match_top_k: 3,
+            ..SearchConfig::default()
+        };
+        // A "matcher" that finds many matches only in renders much darker
+        // than the photo's: it must be consulted 3 + 3 times, and a large
+        // enough α lets it overrule SSIM.
+        let calls = std::cell::Cell::new(0usize);
+        let mean = |g: &GrayF32| g.data.iter().map(|&v| v as f64).sum::<f64>() / g.data.len() as f64;
+        let m_photo = mean(&photo);
+        let counter = |g: &GrayF32| -> Result<usize> {
+            calls.set(calls.get() + 1);
+            Ok(if mean(g) < 0.9 * m_photo { 1000 } else { 10 })
+        };
+        let r = search(&sc, &photo, &cfg, Some(&counter)).unwrap();
+        assert_eq!(calls.get(), 6);
+        assert_eq!(r.best.score, r.best.ssim + cfg.alpha * r.best.matches as f64);
+        assert!(r.best.matches > 0);
+        let ssim_only = search(&sc, &photo, &SearchConfig { alpha: 0.0, ..cfg.clone() }, Some(&counter)).unwrap();
+        assert_eq!(calls.get(), 6, "α = 0 never matches");
+        assert!((ssim_only.best.yaw_deg - 10.0).abs() < 1.0, "{:?}", ssim_only.best);
+        if r.best.matches == 1000 {
+            assert_ne!(
+                (r.best.yaw_deg, r.best.pitch_deg),
+                (ssim_only.best.yaw_deg, ssim_only.best.pitch_deg)
+            );
+        }
     }
 
     #[test]
