@@ -261,7 +261,9 @@ pub fn search(
                 c.score = c.ssim + cfg.alpha * c.matches as f64;
             }
         }
-        Ok(scored.into_iter().max_by(|a, b| a.score.total_cmp(&b.score)))
+        Ok(scored
+            .into_iter()
+            .max_by(|a, b| a.score.total_cmp(&b.score)))
     };
 
     // Coarse grid.
@@ -309,7 +311,12 @@ pub fn search(
     let mut score = |y: f64, p: f64, r: f64| -> Result<Candidate> {
         let (mut c, _) = ssim_of(y, p, r)?;
         c.matches = n_best;
-        c.score = c.ssim + if use_matches { cfg.alpha * n_best as f64 } else { 0.0 };
+        c.score = c.ssim
+            + if use_matches {
+                cfg.alpha * n_best as f64
+            } else {
+                0.0
+            };
         Ok(c)
     };
 
@@ -555,7 +562,8 @@ mod tests {
         // than the photo's: it must be consulted 3 + 3 times, and a large
         // enough α lets it overrule SSIM.
         let calls = std::cell::Cell::new(0usize);
-        let mean = |g: &GrayF32| g.data.iter().map(|&v| v as f64).sum::<f64>() / g.data.len() as f64;
+        let mean =
+            |g: &GrayF32| g.data.iter().map(|&v| v as f64).sum::<f64>() / g.data.len() as f64;
         let m_photo = mean(&photo);
         let counter = |g: &GrayF32| -> Result<usize> {
             calls.set(calls.get() + 1);
@@ -563,11 +571,27 @@ mod tests {
         };
         let r = search(&sc, &photo, &cfg, Some(&counter)).unwrap();
         assert_eq!(calls.get(), 6);
-        assert_eq!(r.best.score, r.best.ssim + cfg.alpha * r.best.matches as f64);
+        assert_eq!(
+            r.best.score,
+            r.best.ssim + cfg.alpha * r.best.matches as f64
+        );
         assert!(r.best.matches > 0);
-        let ssim_only = search(&sc, &photo, &SearchConfig { alpha: 0.0, ..cfg.clone() }, Some(&counter)).unwrap();
+        let ssim_only = search(
+            &sc,
+            &photo,
+            &SearchConfig {
+                alpha: 0.0,
+                ..cfg.clone()
+            },
+            Some(&counter),
+        )
+        .unwrap();
         assert_eq!(calls.get(), 6, "α = 0 never matches");
-        assert!((ssim_only.best.yaw_deg - 10.0).abs() < 1.0, "{:?}", ssim_only.best);
+        assert!(
+            (ssim_only.best.yaw_deg - 10.0).abs() < 1.0,
+            "{:?}",
+            ssim_only.best
+        );
         if r.best.matches == 1000 {
             assert_ne!(
                 (r.best.yaw_deg, r.best.pitch_deg),

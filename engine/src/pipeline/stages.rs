@@ -198,3 +198,140 @@ pub fn simulate(
     }
     Ok(())
 }
+
+/// The matcher of an experiment (`[matcher]`, models from `[paths]`).
+pub fn matcher(ctx: &Context) -> Result<crate::matcher::Matcher> {
+    let m = &ctx.exp.config.matcher;
+    let dir = ctx.models_dir();
+    crate::matcher::Matcher::new(crate::matcher::MatcherConfig {
+        long_side: m.long_side,
+        max_keypoints: m.max_keypoints,
+        match_threshold: m.match_threshold,
+        ransac_px: m.ransac_px,
+        detector_path: Some(dir.join(crate::matcher::DETECTOR_FILE)),
+        matcher_path: Some(dir.join(crate::matcher::MATCHER_FILE)),
+        ..Default::default()
+    })
+}
+
+/// Grey [0, 1] image as RGB for the matcher.
+pub fn gray_to_rgb(g: &crate::orientation::ssim::GrayF32) -> image::RgbImage {
+    image::RgbImage::from_fn(g.width as u32, g.height as u32, |x, y| {
+        let v = (g.data[y as usize * g.width + x as usize].clamp(0.0, 1.0) * 255.0).round() as u8;
+        image::Rgb([v, v, v])
+    })
+}
+
+/// Decode a photo as RGB, naming the file on failure.
+pub fn load_photo(path: &Path) -> Result<image::RgbImage> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    crate::camera::verify_jpeg(&bytes, path)?;
+    image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)
+        .map(|i| i.to_rgb8())
+        .map_err(|e| Error::decode(path, e.to_string()))
+}
+
+/// SHA-256 over what the orientation depends on.
+fn orientation_hash(ctx: &Context, photo_bytes: &[u8], g: &FrameGeometry) -> String {
+    use sha2::{Digest, Sha256};
+    let cfg = &ctx.exp.config;
+    let mut h = Sha256::new();
+    h.update(photo_bytes);
+    for v in [g.position_ecef_m, g.velocity_ecef_m_s] {
+        for c in v.to_array() {
+            h.update(c.to_le_bytes());
+        }
+    }
+    h.update(serde_json::to_vec(&g.intrinsics).unwrap_or_default());
+    h.update(serde_json::to_vec(&ctx.earth).unwrap_or_default());
+    h.update(ctx.texture_id().as_bytes());
+    h.update(serde_json::to_vec(&cfg.search).unwrap_or_default());
+    h.update(serde_json::to_vec(&cfg.refine).unwrap_or_default());
+    h.update(serde_json::to_vec(&cfg.matcher).unwrap_or_default());
+    h.update(ctx.models_dir().to_string_lossy().as_bytes());
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Orientation of the timelapse (paper §2.3) on its first usable frame:
+/// the fixed pointing of `[refine]` if given, else the coarse-to-fine
+/// search (SSIM + α·matches), then the least-squares refinement on matched
+/// rays when `[refine] enabled`. Cached in `orientation.json` with the hash
+/// of its inputs; reused when the hash matches and `force` is false.
+pub fn orient(ctx: &Context, frames: &[Frame], force: bool) -> Result<(Orientation, bool)> {
+    let exp = &ctx.exp;
+    let cfg = &exp.config;
+    let frame = frames
+        .iter()
+        .find(|f| f.photo.is_some())
+        .ok_or_else(|| Error::no_data("the timelapse has no photo to orient on"))?;
+    let g = ctx.geometry(frame, 0.0)?;
+    let bytes = std::fs::read(&g.photo).map_err(|e| Error::io(&g.photo, e))?;
+    let hash = orientation_hash(ctx, &bytes, &g);
+    let path = exp.orientation_json();
+    if !force {
+        if let Ok(o) = Orientation::load(&path) {
+            if o.inputs_sha256 == hash {
+                return Ok((o, true));
+            }
+        }
+    }
+    let mode = cfg.search.mode;
+    let mut o = Orientation {
+        inputs_sha256: hash,
+        frame: frame.id.to_string(),
+        yaw_deg: 0.0,
+        pitch_deg: 0.0,
+        roll_deg: 0.0,
+        mode,
+        focal_scale: 1.0,
+        k1: cfg.camera.k1,
+        ssim: 0.0,
+        matches: 0,
+        rms_px: 0.0,
+        evaluations: 0,
+        method: "fixed".into(),
+    };
+    let photo = load_photo(&g.photo)?;
+    let texture = ctx.texture()?;
+    let scene = crate::orientation::search::Scene {
+        intrinsics: g.intrinsics,
+        earth: ctx.earth,
+        position_ecef_m: g.position_ecef_m,
+        velocity_ecef_m_s: g.velocity_ecef_m_s,
+        texture: &texture,
+    };
+    let matcher = matcher(ctx)?;
+    if let Some(p) = cfg.fixed_pointing(mode) {
+        o.yaw_deg = p.yaw_rad.to_degrees();
+        o.pitch_deg = p.pitch_rad.to_degrees();
+        o.roll_deg = p.roll_rad.to_degrees();
+    } else {
+        use crate::orientation::search;
+        let (w, h) = search::search_size(
+            g.intrinsics.width_px,
+            g.intrinsics.height_px,
+            cfg.search.render_long_side,
+        );
+        let gray = search::prepare_photo(
+            &image::DynamicImage::ImageRgb8(photo.clone()).to_luma8(),
+            w,
+            h,
+        );
+        let small_rgb = gray_to_rgb(&gray);
+        let count = |render: &crate::orientation::ssim::GrayF32| -> Result<usize> {
+            Ok(matcher
+                .match_images(&gray_to_rgb(render), &small_rgb)?
+                .inlier_count)
+        };
+        let r = search::search(&scene, &gray, &cfg.search, Some(&count))?;
+        o.yaw_deg = r.best.yaw_deg;
+        o.pitch_deg = r.best.pitch_deg;
+        o.roll_deg = r.best.roll_deg;
+        o.ssim = r.best.ssim;
+        o.matches = r.best.matches;
+        o.evaluations = r.evaluations;
+        o.method = "search".into();
+    }
+    o.save(&path)?;
+    Ok((o, false))
+}

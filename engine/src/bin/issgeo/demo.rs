@@ -49,7 +49,9 @@ pub fn run(a: DemoArgs) -> Result<()> {
             json: false,
         })?;
         crate::orient::run(crate::orient::OrientArgs {
-            photo: photo.clone(),
+            exp: None,
+            redo: false,
+            photo: Some(photo.clone()),
             texture: None,
             mode: "north".into(),
             yaw: yaw_range.into(),
@@ -57,7 +59,7 @@ pub fn run(a: DemoArgs) -> Result<()> {
             roll: roll_range.into(),
             long_side: 320,
             sensor: None,
-            out: a.out.clone(),
+            out: Some(a.out.clone()),
             force: false,
             orbit: orbit.clone(),
             offset: OffsetArgs::default(),

@@ -5,6 +5,7 @@
 
 mod common;
 mod demo;
+mod exp;
 mod info;
 mod match_cmd;
 mod orient;
@@ -35,8 +36,13 @@ enum Command {
     /// Render the synthetic night view for a photo (or an explicit time and
     /// camera) and write the per-pixel lat/lon GeoTIFF.
     Render(render::RenderArgs),
-    /// Estimate the camera pointing of a photo (coarse-to-fine SSIM search, cached).
+    /// Estimate the camera pointing: of an experiment (EXP) or of one photo
+    /// (--photo), coarse-to-fine search then least squares, cached.
     Orient(orient::OrientArgs),
+    /// Synthetic timelapse of an experiment: sim/<id>_sim.png and track.csv.
+    Simulate(exp::ExpArgs),
+    /// The documented experiment configuration (--explain), or check one.
+    Config(exp::ConfigArgs),
     /// Learned matches (DISK + LightGlue) between a photo and its render.
     Match(match_cmd::MatchArgs),
 }
@@ -57,6 +63,8 @@ fn main() -> std::process::ExitCode {
         Command::Info(a) => info::run(a),
         Command::Render(a) => render::run(a),
         Command::Orient(a) => orient::run(a),
+        Command::Simulate(a) => exp::simulate(&a),
+        Command::Config(a) => exp::config(&a),
         Command::Match(a) => match_cmd::run(a, cli.jobs.unwrap_or(0)),
     };
     match result {

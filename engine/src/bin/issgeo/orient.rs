@@ -13,9 +13,16 @@ use crate::common::{OffsetArgs, OrbitArgs, bundled, parse_sensor_mm};
 
 #[derive(clap::Args)]
 pub struct OrientArgs {
+    /// An experiment (exp.toml or its folder): orient its timelapse with the
+    /// settings of its [search] and [refine] sections; the other options
+    /// are for a single photo.
+    pub exp: Option<PathBuf>,
+    /// Redo an experiment's orientation even when orientation.json matches.
+    #[arg(long, requires = "exp")]
+    pub redo: bool,
     /// The (first) photo of the timelapse.
-    #[arg(long)]
-    pub photo: PathBuf,
+    #[arg(long, required_unless_present = "exp")]
+    pub photo: Option<PathBuf>,
     /// Night-lights texture (default: the bundled one).
     #[arg(long)]
     pub texture: Option<PathBuf>,
@@ -38,8 +45,8 @@ pub struct OrientArgs {
     #[arg(long)]
     pub sensor: Option<String>,
     /// Folder for orientation.json (the cache).
-    #[arg(long)]
-    pub out: PathBuf,
+    #[arg(long, required_unless_present = "exp")]
+    pub out: Option<PathBuf>,
     /// Ignore a cached result.
     #[arg(long)]
     pub force: bool,
@@ -67,8 +74,19 @@ fn parse_range(s: &str, what: &str) -> Result<AngleRange> {
 }
 
 pub fn run(a: OrientArgs) -> Result<()> {
+    if let Some(exp) = &a.exp {
+        return crate::exp::orient(&crate::exp::ExpArgs {
+            exp: exp.clone(),
+            force: a.redo,
+            frames: None,
+        });
+    }
+    let (Some(photo), Some(out)) = (a.photo.clone(), a.out.clone()) else {
+        bail!("give an experiment, or --photo and --out");
+    };
+    let (photo_path, out_dir) = (photo, out);
     let earth = a.orbit.earth_model()?;
-    let info = exif::read_photo_info(&a.photo)?;
+    let info = exif::read_photo_info(&photo_path)?;
     let sensor_override = a.sensor.as_deref().map(parse_sensor_mm).transpose()?;
     let k = sensor::intrinsics_for_photo(&info, sensor_override)?;
     let t = a.offset.offset().apply(info.time_utc);
@@ -97,14 +115,14 @@ pub fn run(a: OrientArgs) -> Result<()> {
         texture: &texture,
     };
     let bytes =
-        std::fs::read(&a.photo).with_context(|| format!("reading {}", a.photo.display()))?;
+        std::fs::read(&photo_path).with_context(|| format!("reading {}", photo_path.display()))?;
     let tex_id = format!(
         "{}:{}",
         tex_path.display(),
         std::fs::metadata(&tex_path).map(|m| m.len()).unwrap_or(0)
     );
     let hash = search::inputs_hash(&bytes, &scene, &tex_id, &cfg);
-    let cache = a.out.join("orientation.json");
+    let cache = out_dir.join("orientation.json");
     let started = std::time::Instant::now();
     let result = match (a.force, search::load_cache(&cache, &hash)) {
         (false, Some(r)) => {
@@ -112,8 +130,8 @@ pub fn run(a: OrientArgs) -> Result<()> {
             r
         }
         _ => {
-            let photo = image::open(&a.photo)
-                .with_context(|| format!("decoding {}", a.photo.display()))?
+            let photo = image::open(&photo_path)
+                .with_context(|| format!("decoding {}", photo_path.display()))?
                 .to_luma8();
             let (w, h) = search::search_size(k.width_px, k.height_px, a.long_side);
             let gray = search::prepare_photo(&photo, w, h);
