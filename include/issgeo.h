@@ -30,6 +30,10 @@
 // Earth model: the paper's sphere of radius 6 371 km.
 #define ISSGEO_EARTH_SPHERE 1
 
+// Most GCPs accepted by [`issgeo_tps_new`]: the fit is O(n³) in time and
+// O(n²) in memory (20,000 points ≈ 3.2 GB).
+#define ISSGEO_TPS_MAX_GCPS 20000
+
 // Status returned by every function. Values are fixed forever; new codes are
 // only appended.
 enum IssgeoStatus
@@ -81,6 +85,10 @@ typedef struct IssgeoEphemeris IssgeoEphemeris;
 // A night-lights texture (opaque).
 typedef struct IssgeoTexture IssgeoTexture;
 
+// The two splines of a GCP set (opaque): photo (pixel, line) → (lon, lat)
+// and back, fitted with the same regularisation.
+typedef struct IssgeoTps IssgeoTps;
+
 // Pinhole intrinsics (units as in EXIF: millimetres).
 typedef struct IssgeoIntrinsics {
   // Image width, pixels.
@@ -128,6 +136,20 @@ typedef struct IssgeoPointing {
   // `ISSGEO_MODE_NORTH` or `ISSGEO_MODE_FORWARD`.
   int32_t mode;
 } IssgeoPointing;
+
+// A ground control point, shaped like GDAL's `GDAL_GCP` (without strings):
+// `pixel`/`line` in the photo (pixel centres at +0.5), `x` = longitude and
+// `y` = latitude in degrees (EPSG:4326), `z` = height in metres (unused by
+// the spline).
+typedef struct IssgeoGcp {
+  // The caller's identifier (e.g. the GCP track); not interpreted.
+  int64_t id;
+  double pixel;
+  double line;
+  double x;
+  double y;
+  double z;
+} IssgeoGcp;
 
 #ifdef __cplusplus
 extern "C" {
@@ -288,6 +310,62 @@ int32_t issgeo_set_thread_count(uint32_t threads);
 // Test hook: panics inside the guard, so that tests can check that no panic
 // reaches C and that `ISSGEO_ERR_PANIC` comes back. Does nothing else.
 int32_t issgeo_debug_force_panic(void);
+
+// Fit the thin-plate splines through `count` GCPs with regularisation
+// `lambda` ≥ 0 (0 = interpolating, as `gdalwarp -tps`). GCPs with the same
+// pixel (or the same ground point) are merged, not refused; the number
+// merged is given by [`issgeo_tps_merged_count`]. Fewer than 3 distinct
+// points, collinear points or non-finite values are errors. The caller frees
+// `*out` with [`issgeo_tps_free`].
+//
+// # Safety
+// `gcps` points to `count` readable `IssgeoGcp`; `out` is writable.
+int32_t issgeo_tps_new(const struct IssgeoGcp *gcps,
+                       size_t count,
+                       double lambda,
+                       struct IssgeoTps **out);
+
+// How many input GCPs were merged into others by [`issgeo_tps_new`].
+//
+// # Safety
+// `tps` is a live handle; `out` writable.
+int32_t issgeo_tps_merged_count(const struct IssgeoTps *tps, size_t *out);
+
+// Transform `count` points in place: photo (pixel, line) → (lon, lat)
+// degrees when `dst_to_src` is 0, (lon, lat) → (pixel, line) otherwise.
+// Non-finite inputs are an error and nothing is written.
+//
+// # Safety
+// `tps` is a live handle; `x` and `y` point to `count` writable doubles.
+int32_t issgeo_tps_transform(const struct IssgeoTps *tps,
+                             int32_t dst_to_src,
+                             size_t count,
+                             double *x,
+                             double *y);
+
+// A transformer with the signature of GDAL's `GDALTransformerFunc`; pass
+// it with the `IssgeoTps*` handle as `pTransformerArg`. Source = photo
+// (pixel, line), destination = EPSG:4326 (x = lon, y = lat, degrees).
+// `z` is left as is (it may be NULL). Per-point success goes to
+// `success` (non-finite inputs fail); returns 1 (TRUE) when the call as a
+// whole worked, 0 on a NULL handle/array or an internal error (no panic
+// leaves the function).
+//
+// # Safety
+// `arg` is a live `IssgeoTps*`; `x`, `y`, `success` point to `n` elements.
+int issgeo_tps_gdal_transform(void *arg,
+                              int dst_to_src,
+                              int n,
+                              double *x,
+                              double *y,
+                              double *z,
+                              int *success);
+
+// Free a spline handle (NULL is a no-op).
+//
+// # Safety
+// `tps` is NULL or a handle from [`issgeo_tps_new`], not used afterwards.
+void issgeo_tps_free(struct IssgeoTps *tps);
 
 #ifdef __cplusplus
 }  // extern "C"

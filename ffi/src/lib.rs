@@ -21,11 +21,13 @@ mod camera;
 mod orbit;
 mod render;
 mod status;
+mod tps;
 
 pub use camera::*;
 pub use orbit::*;
 pub use render::*;
 pub use status::*;
+pub use tps::*;
 
 use std::ffi::c_char;
 

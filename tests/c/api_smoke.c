@@ -126,6 +126,59 @@ int main(int argc, char **argv) {
     CHECK(memcmp(img, img1, rlen) == 0, "same bytes at 1 thread");
     CHECK(issgeo_set_thread_count(5000) == ISSGEO_ERR_INVALID_ARGUMENT, "absurd thread count");
 
+    /* Thin-plate splines through GCPs, and GDAL's transformer signature. */
+    {
+        IssgeoGcp g[25];
+        size_t n = 0;
+        for (int i = 0; i < 5; i++)
+            for (int j = 0; j < 5; j++) {
+                double p = 100.0 * i + 0.5, l = 80.0 * j + 0.5;
+                g[n].id = (int64_t)n;
+                g[n].pixel = p;
+                g[n].line = l;
+                g[n].x = 2.0 + 0.001 * p + 1e-7 * p * l; /* a smooth, non-affine map */
+                g[n].y = 45.0 - 0.0012 * l;
+                g[n].z = 0.0;
+                n++;
+            }
+        IssgeoTps *tps = (IssgeoTps *)0x1;
+        CHECK(issgeo_tps_new(NULL, n, 0.0, &tps) == ISSGEO_ERR_NULL_POINTER, "tps NULL gcps");
+        CHECK(issgeo_tps_new(g, 2, 0.0, &tps) != ISSGEO_OK && tps == (IssgeoTps *)0x1,
+              "tps with 2 points fails, out untouched");
+        CHECK(issgeo_tps_new(g, n, -1.0, &tps) == ISSGEO_ERR_INVALID_ARGUMENT, "negative lambda");
+        IssgeoGcp bad = g[3];
+        bad.x = NAN;
+        IssgeoGcp withnan[25];
+        memcpy(withnan, g, sizeof g);
+        withnan[3] = bad;
+        CHECK(issgeo_tps_new(withnan, n, 0.0, &tps) == ISSGEO_ERR_INVALID_ARGUMENT, "NaN GCP");
+        IssgeoGcp dup[26];
+        memcpy(dup, g, sizeof g);
+        dup[25] = g[7];
+        CHECK(issgeo_tps_new(dup, 26, 0.0, &tps) == ISSGEO_OK, "duplicate GCP merged");
+        size_t merged = 0;
+        CHECK(issgeo_tps_merged_count(tps, &merged) == ISSGEO_OK && merged == 1, "merged %zu", merged);
+        double x[2] = {g[12].pixel, 250.0}, y[2] = {g[12].line, 170.0};
+        CHECK(issgeo_tps_transform(tps, 0, 2, x, y) == ISSGEO_OK, "forward");
+        CHECK(fabs(x[0] - g[12].x) < 1e-9 && fabs(y[0] - g[12].y) < 1e-9, "interpolates %g %g", x[0], y[0]);
+        CHECK(issgeo_tps_transform(tps, 1, 2, x, y) == ISSGEO_OK, "inverse");
+        CHECK(fabs(x[0] - g[12].pixel) < 1e-6 && fabs(x[1] - 250.0) < 0.05 && fabs(y[1] - 170.0) < 0.05,
+              "round trip %g %g", x[1], y[1]);
+        double nx = NAN, ny = 1.0;
+        CHECK(issgeo_tps_transform(tps, 0, 1, &nx, &ny) == ISSGEO_ERR_INVALID_ARGUMENT && ny == 1.0,
+              "NaN point refused, nothing written");
+        CHECK(issgeo_tps_transform(NULL, 0, 1, &nx, &ny) == ISSGEO_ERR_NULL_POINTER, "NULL tps");
+        double gx[3] = {g[0].pixel, NAN, g[24].pixel}, gy[3] = {g[0].line, 0.0, g[24].line}, gz[3] = {0};
+        int ok[3] = {9, 9, 9};
+        CHECK(issgeo_tps_gdal_transform(tps, 0, 3, gx, gy, gz, ok) == 1, "GDAL transformer");
+        CHECK(ok[0] == 1 && ok[1] == 0 && ok[2] == 1, "per-point success %d %d %d", ok[0], ok[1], ok[2]);
+        CHECK(fabs(gx[2] - g[24].x) < 1e-9 && fabs(gy[2] - g[24].y) < 1e-9, "GDAL transformer value");
+        CHECK(issgeo_tps_gdal_transform(NULL, 0, 3, gx, gy, gz, ok) == 0, "NULL arg is FALSE");
+        CHECK(issgeo_tps_gdal_transform(tps, 1, 3, gx, gy, NULL, ok) == 1, "z may be NULL");
+        issgeo_tps_free(tps);
+        issgeo_tps_free(NULL);
+    }
+
     /* No panic reaches C. */
     CHECK(issgeo_debug_force_panic() == ISSGEO_ERR_PANIC, "panic status");
     CHECK(strstr(issgeo_last_error_message(), "internal error") != NULL, "panic message");
