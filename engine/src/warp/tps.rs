@@ -93,46 +93,17 @@ impl Tps {
     /// a negative or non-finite λ, fewer than 3 distinct source points, all
     /// source points collinear, or a system that is numerically singular.
     pub fn fit(src: &[(f64, f64)], dst: &[(f64, f64)], lambda: f64) -> Result<TpsFit> {
-        if src.len() != dst.len() {
-            return Err(Error::param(
-                "control points",
-                format!("{} source and {} target points", src.len(), dst.len()),
-            ));
-        }
-        if !(lambda.is_finite() && lambda >= 0.0) {
-            return Err(Error::param(
-                "lambda",
-                format!("{lambda} is not a finite number ≥ 0"),
-            ));
-        }
-        for (i, (s, d)) in src.iter().zip(dst).enumerate() {
-            if ![s.0, s.1, d.0, d.1].iter().all(|v| v.is_finite()) {
-                return Err(Error::param(
-                    "control points",
-                    format!("point {i} has a non-finite coordinate: {s:?} -> {d:?}"),
-                ));
-            }
-        }
-        let (pts, targets, merged) = merge_duplicates(src, dst);
-        let n = pts.len();
-        if n < 3 {
-            return Err(Error::param(
-                "control points",
-                format!(
-                    "a thin-plate spline needs at least 3 distinct, non-collinear points; got {n} distinct of {}",
-                    src.len()
-                ),
-            ));
-        }
-        let (src_centre, src_scale) = centre_and_scale(&pts);
-        let (dst_centre, dst_scale) = centre_and_scale(&targets);
-        let norm = |p: &(f64, f64), c: [f64; 2], s: f64| [(p.0 - c[0]) / s, (p.1 - c[1]) / s];
-        let u: Vec<[f64; 2]> = pts.iter().map(|p| norm(p, src_centre, src_scale)).collect();
-        let t: Vec<[f64; 2]> = targets
-            .iter()
-            .map(|p| norm(p, dst_centre, dst_scale))
-            .collect();
-        check_not_collinear(&u)?;
+        let Prepared {
+            u,
+            t,
+            merged,
+            src_centre,
+            src_scale,
+            dst_centre,
+            dst_scale,
+            ..
+        } = prepare(src, dst, lambda)?;
+        let n = u.len();
         let (weights, affine) = solve(&u, &t, lambda)?;
         let padded = n.div_ceil(LANES) * LANES;
         let mut nodes = Nodes {
@@ -211,6 +182,76 @@ impl Tps {
     pub fn lambda(&self) -> f64 {
         self.lambda
     }
+}
+
+/// Validated, de-duplicated control points in the normalised frames.
+struct Prepared {
+    /// Distinct source points, normalised.
+    u: Vec<[f64; 2]>,
+    /// Their (group-mean) targets, normalised.
+    t: Vec<[f64; 2]>,
+    /// Their (group-mean) targets in target units.
+    targets: Vec<(f64, f64)>,
+    merged: Vec<(usize, usize)>,
+    src_centre: [f64; 2],
+    src_scale: f64,
+    dst_centre: [f64; 2],
+    dst_scale: f64,
+}
+
+/// Input checks, duplicate merging, normalisation and the collinearity
+/// check shared by [`Tps::fit`] and [`Tps::leave_one_out`].
+fn prepare(src: &[(f64, f64)], dst: &[(f64, f64)], lambda: f64) -> Result<Prepared> {
+    if src.len() != dst.len() {
+        return Err(Error::param(
+            "control points",
+            format!("{} source and {} target points", src.len(), dst.len()),
+        ));
+    }
+    if !(lambda.is_finite() && lambda >= 0.0) {
+        return Err(Error::param(
+            "lambda",
+            format!("{lambda} is not a finite number ≥ 0"),
+        ));
+    }
+    for (i, (s, d)) in src.iter().zip(dst).enumerate() {
+        if ![s.0, s.1, d.0, d.1].iter().all(|v| v.is_finite()) {
+            return Err(Error::param(
+                "control points",
+                format!("point {i} has a non-finite coordinate: {s:?} -> {d:?}"),
+            ));
+        }
+    }
+    let (pts, targets, merged) = merge_duplicates(src, dst);
+    let n = pts.len();
+    if n < 3 {
+        return Err(Error::param(
+            "control points",
+            format!(
+                "a thin-plate spline needs at least 3 distinct, non-collinear points; got {n} distinct of {}",
+                src.len()
+            ),
+        ));
+    }
+    let (src_centre, src_scale) = centre_and_scale(&pts);
+    let (dst_centre, dst_scale) = centre_and_scale(&targets);
+    let norm = |p: &(f64, f64), c: [f64; 2], s: f64| [(p.0 - c[0]) / s, (p.1 - c[1]) / s];
+    let u: Vec<[f64; 2]> = pts.iter().map(|p| norm(p, src_centre, src_scale)).collect();
+    let t: Vec<[f64; 2]> = targets
+        .iter()
+        .map(|p| norm(p, dst_centre, dst_scale))
+        .collect();
+    check_not_collinear(&u)?;
+    Ok(Prepared {
+        u,
+        t,
+        targets,
+        merged,
+        src_centre,
+        src_scale,
+        dst_centre,
+        dst_scale,
+    })
 }
 
 /// Natural logarithm for `x ≥ 0` without branches (so that it vectorises):
@@ -421,6 +462,26 @@ impl Reflector {
 /// (per point, two target axes) and the affine coefficients.
 #[allow(clippy::type_complexity)]
 fn solve(u: &[[f64; 2]], t: &[[f64; 2]], lambda: f64) -> Result<(Vec<[f64; 2]>, [[f64; 3]; 2])> {
+    let f = factor(u, lambda)?;
+    Ok(solve_factored(&f, t))
+}
+
+/// The TPS system of a set of normalised source points, factorised once
+/// (it does not depend on the targets).
+struct Factored {
+    n: usize,
+    /// The three reflections of the QR factorisation of P: Q = H₀H₁H₂.
+    refl: Vec<Reflector>,
+    /// R of that factorisation.
+    r: [[f64; 3]; 3],
+    /// Qᵀ (K + λI) Q; its first three rows hold B12.
+    k: DMatrix<f64>,
+    /// Lower Cholesky factor of the (n−3)² block B22 (strict upper triangle
+    /// stale); `None` when n = 3.
+    l: Option<DMatrix<f64>>,
+}
+
+fn factor(u: &[[f64; 2]], lambda: f64) -> Result<Factored> {
     let n = u.len();
     // QR of P = [1, x, y] by three reflections.
     let mut cols: [Vec<f64>; 3] = [
@@ -472,20 +533,9 @@ fn solve(u: &[[f64; 2]], t: &[[f64; 2]], lambda: f64) -> Result<(Vec<[f64; 2]>, 
     for h in &refl {
         h.apply_two_sided(&mut k);
     }
-    // Qᵀ t for both target axes.
-    let mut rhs: [Vec<f64>; 2] = [
-        t.iter().map(|p| p[0]).collect(),
-        t.iter().map(|p| p[1]).collect(),
-    ];
-    for h in &refl {
-        for r in rhs.iter_mut() {
-            h.apply(r);
-        }
-    }
     // The (n−3)² block is positive definite: Cholesky.
     let m = n - 3;
-    let mut c = vec![[0.0f64; 2]; m];
-    if m > 0 {
+    let l = if m > 0 {
         let mut b22 = k.view((3, 3), (m, m)).into_owned();
         cholesky_in_place(&mut b22).map_err(|col| {
             Error::param(
@@ -495,6 +545,30 @@ fn solve(u: &[[f64; 2]], t: &[[f64; 2]], lambda: f64) -> Result<(Vec<[f64; 2]>, 
                 ),
             )
         })?;
+        Some(b22)
+    } else {
+        None
+    };
+    Ok(Factored { n, refl, r, k, l })
+}
+
+/// Weights and affine part for the normalised targets `t`.
+#[allow(clippy::type_complexity)]
+fn solve_factored(f: &Factored, t: &[[f64; 2]]) -> (Vec<[f64; 2]>, [[f64; 3]; 2]) {
+    let (n, refl, r, k) = (f.n, &f.refl, &f.r, &f.k);
+    // Qᵀ t for both target axes.
+    let mut rhs: [Vec<f64>; 2] = [
+        t.iter().map(|p| p[0]).collect(),
+        t.iter().map(|p| p[1]).collect(),
+    ];
+    for h in refl {
+        for r in rhs.iter_mut() {
+            h.apply(r);
+        }
+    }
+    let m = n - 3;
+    let mut c = vec![[0.0f64; 2]; m];
+    if let Some(b22) = &f.l {
         let mut y = DMatrix::<f64>::from_fn(m, 2, |i, a| rhs[a][i + 3]);
         b22.solve_lower_triangular_mut(&mut y);
         b22.tr_solve_lower_triangular_mut(&mut y);
@@ -526,7 +600,169 @@ fn solve(u: &[[f64; 2]], t: &[[f64; 2]], lambda: f64) -> Result<(Vec<[f64; 2]>, 
             h.apply(wa);
         }
     }
-    Ok(((0..n).map(|i| [w[0][i], w[1][i]]).collect(), affine))
+    ((0..n).map(|i| [w[0][i], w[1][i]]).collect(), affine)
+}
+
+/// Leave-one-out residuals of a thin-plate spline (see [`Tps::leave_one_out`]).
+#[derive(Clone, Debug)]
+pub struct TpsLoo {
+    /// Per input point: the target predicted at its source position by the
+    /// spline fitted without it, minus its own target, in target units.
+    /// NaN when the remaining points do not determine a spline (with it
+    /// removed they are collinear, or fewer than three).
+    pub residuals: Vec<(f64, f64)>,
+    /// `(kept, merged)` input indices as in [`TpsFit::merged`]. A point that
+    /// shares its source position with others is left out together with its
+    /// whole group (leaving only one out would leave its twin in place).
+    pub merged: Vec<(usize, usize)>,
+}
+
+impl Tps {
+    /// Leave-one-out cross-validation residuals of the spline
+    /// [`Tps::fit`]`(src, dst, lambda)` would give, in closed form (Rippa
+    /// 1999, extended to the affine-augmented, regularised system): with
+    /// `A = [K + λI, P; Pᵀ, 0]` and the fitted kernel weights `w`, the
+    /// spline fitted without point i predicts `t_i − w_i / (A⁻¹)_ii` at
+    /// `p_i`. The kernel block of `A⁻¹` is `Z B⁻¹ Zᵀ` with `Z` the last n−3
+    /// columns of the QR factor of `P` and `B = Zᵀ(K + λI)Z`, so the whole
+    /// set costs one factorisation plus one triangular inverse, O(n³) once
+    /// instead of n refits.
+    ///
+    /// λ keeps its meaning in the normalised frame of the *whole* set: a
+    /// refit of the other n−1 points by [`Tps::fit`] normalises them a
+    /// little differently, which changes nothing for λ = 0 (the spline is
+    /// invariant under that change of frame) and rescales λ slightly for
+    /// λ > 0. Errors are those of [`Tps::fit`].
+    pub fn leave_one_out(src: &[(f64, f64)], dst: &[(f64, f64)], lambda: f64) -> Result<TpsLoo> {
+        let p = prepare(src, dst, lambda)?;
+        let f = factor(&p.u, lambda)?;
+        let (w, _) = solve_factored(&f, &p.t);
+        let h = kernel_block_inverse_diagonal(&f);
+        let hmax = h.iter().cloned().fold(0.0f64, f64::max);
+        // Prediction without each distinct point, target units.
+        let predicted: Vec<(f64, f64)> = (0..f.n)
+            .map(|i| {
+                if !(h[i] > 1e-13 * hmax) {
+                    return (f64::NAN, f64::NAN);
+                }
+                let (ex, ey) = (-w[i][0] / h[i], -w[i][1] / h[i]);
+                (
+                    p.targets[i].0 + p.dst_scale * ex,
+                    p.targets[i].1 + p.dst_scale * ey,
+                )
+            })
+            .collect();
+        // Input index → distinct slot (slots are in order of first occurrence
+        // and a group's kept index is its smallest, see merge_duplicates).
+        let mut group_of: Vec<usize> = (0..src.len()).collect();
+        for &(kept, m) in &p.merged {
+            group_of[m] = kept;
+        }
+        let mut slot = vec![usize::MAX; src.len()];
+        let mut next = 0;
+        let residuals = (0..src.len())
+            .map(|i| {
+                let g = group_of[i];
+                if slot[g] == usize::MAX {
+                    slot[g] = next;
+                    next += 1;
+                }
+                let q = predicted[slot[g]];
+                (q.0 - dst[i].0, q.1 - dst[i].1)
+            })
+            .collect();
+        Ok(TpsLoo {
+            residuals,
+            merged: p.merged,
+        })
+    }
+}
+
+/// The diagonal of the kernel block `Z B⁻¹ Zᵀ` of the inverse of the full
+/// TPS system: with `B = L Lᵀ` and `X = L⁻¹`, entry i is the squared norm of
+/// row i of `Q [0; Xᵀ]`. All zero when n = 3 (no kernel degrees of freedom).
+fn kernel_block_inverse_diagonal(f: &Factored) -> Vec<f64> {
+    let n = f.n;
+    let Some(l) = &f.l else {
+        return vec![0.0; n];
+    };
+    let xt = lower_triangular_inverse(l.as_view()).transpose();
+    let m = xt.ncols();
+    (0..m)
+        .into_par_iter()
+        .fold(
+            || (vec![0.0f64; n], vec![0.0f64; n]),
+            |(mut acc, mut col), j| {
+                col.iter_mut().for_each(|v| *v = 0.0);
+                col[3..=3 + j].copy_from_slice(&xt.column(j).as_slice()[..=j]);
+                for h in f.refl.iter().rev() {
+                    h.apply(&mut col);
+                }
+                for (a, c) in acc.iter_mut().zip(&col) {
+                    *a += c * c;
+                }
+                (acc, col)
+            },
+        )
+        .map(|(acc, _)| acc)
+        .reduce(
+            || vec![0.0f64; n],
+            |mut a, b| {
+                a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+                a
+            },
+        )
+}
+
+/// Inverse of a lower-triangular matrix whose strict upper triangle may hold
+/// stale values (only the lower triangle is read); the result is clean
+/// (zeros above the diagonal). Recursive on 2×2 blocks,
+/// `[L₁₁ 0; L₂₁ L₂₂]⁻¹ = [X₁₁ 0; −X₂₂ L₂₁ X₁₁, X₂₂]`, so that the work is
+/// in matrix products (~2m³/3 flops).
+fn lower_triangular_inverse(l: nalgebra::DMatrixView<f64>) -> DMatrix<f64> {
+    let m = l.nrows();
+    if m <= 64 {
+        let mut x = DMatrix::<f64>::zeros(m, m);
+        for j in 0..m {
+            x[(j, j)] = 1.0 / l[(j, j)];
+            for i in j + 1..m {
+                let s: f64 = (j..i).map(|k| l[(i, k)] * x[(k, j)]).sum();
+                x[(i, j)] = -s / l[(i, i)];
+            }
+        }
+        return x;
+    }
+    let h = m / 2;
+    let (x11, x22) = rayon::join(
+        || lower_triangular_inverse(l.view((0, 0), (h, h))),
+        || lower_triangular_inverse(l.view((h, h), (m - h, m - h))),
+    );
+    let t = par_mul(l.view((h, 0), (m - h, h)), x11.as_view());
+    let x21 = par_mul(x22.as_view(), t.as_view());
+    let mut x = DMatrix::<f64>::zeros(m, m);
+    x.view_mut((0, 0), (h, h)).copy_from(&x11);
+    x.view_mut((h, h), (m - h, m - h)).copy_from(&x22);
+    x.view_mut((h, 0), (m - h, h)).copy_from(&(-x21));
+    x
+}
+
+/// `a · b`, spread over threads by column blocks of the result.
+fn par_mul(a: nalgebra::DMatrixView<f64>, b: nalgebra::DMatrixView<f64>) -> DMatrix<f64> {
+    const COLS: usize = 64;
+    let r = a.nrows();
+    let mut out = DMatrix::<f64>::zeros(r, b.ncols());
+    if r == 0 {
+        return out;
+    }
+    out.as_mut_slice()
+        .par_chunks_mut(r * COLS)
+        .enumerate()
+        .for_each(|(k, chunk)| {
+            let cols = chunk.len() / r;
+            let mut o = DMatrixViewMut::from_slice(chunk, r, cols);
+            o.gemm(1.0, &a, &b.columns(k * COLS, cols), 0.0);
+        });
+    out
 }
 
 /// Block size of the Cholesky factorisation (columns per panel).
@@ -749,6 +985,86 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The closed-form leave-one-out residuals equal n explicit refits
+    /// without each point, solved in the full set's normalised frame (so
+    /// that λ > 0 means the same), evaluated at the left-out point.
+    #[test]
+    fn leave_one_out_matches_explicit_refits_with_regularisation() {
+        for &(n, lambda) in &[(60usize, 0.0), (60, 0.05), (130, 1.0)] {
+            let src = random_points(n, 40 + n as u64, 1500.0, 900.0);
+            let dst: Vec<_> = src.iter().map(|&p| wavy(p)).collect();
+            let loo = Tps::leave_one_out(&src, &dst, lambda).unwrap();
+            let p = prepare(&src, &dst, lambda).unwrap();
+            for i in 0..n {
+                let u: Vec<[f64; 2]> = (0..n).filter(|&j| j != i).map(|j| p.u[j]).collect();
+                let t: Vec<[f64; 2]> = (0..n).filter(|&j| j != i).map(|j| p.t[j]).collect();
+                let (w, a) = solve(&u, &t, lambda).unwrap();
+                let q = p.u[i];
+                let mut f = [0.0; 2];
+                for ax in 0..2 {
+                    f[ax] = a[ax][0] + a[ax][1] * q[0] + a[ax][2] * q[1];
+                    for (uj, wj) in u.iter().zip(&w) {
+                        f[ax] += wj[ax] * kernel(q, *uj);
+                    }
+                }
+                let want = (
+                    p.dst_centre[0] + p.dst_scale * f[0] - dst[i].0,
+                    p.dst_centre[1] + p.dst_scale * f[1] - dst[i].1,
+                );
+                let got = loo.residuals[i];
+                assert!(
+                    (got.0 - want.0).abs() < 1e-6 && (got.1 - want.1).abs() < 1e-6,
+                    "n={n} λ={lambda} point {i}: {got:?} vs refit {want:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn blocked_triangular_inverse_is_an_inverse() {
+        let n = 301;
+        let r = uniform(n * n, 8);
+        // Lower triangle well conditioned; junk above the diagonal must be ignored.
+        let l = DMatrix::from_fn(n, n, |i, j| {
+            if i == j {
+                2.0 + r[i * n + j]
+            } else if i > j {
+                0.2 * (r[i * n + j] - 0.5)
+            } else {
+                1e9
+            }
+        });
+        let x = lower_triangular_inverse(l.as_view());
+        let clean = DMatrix::from_fn(n, n, |i, j| if i >= j { l[(i, j)] } else { 0.0 });
+        let e = (&clean * &x - DMatrix::<f64>::identity(n, n)).abs().max();
+        assert!(e < 1e-10, "|L·L⁻¹ − I|max = {e}");
+        assert!((0..n).all(|j| (0..j).all(|i| x[(i, j)] == 0.0)));
+    }
+
+    #[test]
+    fn leave_one_out_leaves_a_duplicate_group_out_together() {
+        let mut src = random_points(30, 77, 100.0, 100.0);
+        let mut dst: Vec<_> = src.iter().map(|&p| wavy(p)).collect();
+        src.push(src[4]);
+        dst.push((dst[4].0 + 1.0, dst[4].1));
+        let loo = Tps::leave_one_out(&src, &dst, 0.0).unwrap();
+        assert_eq!(loo.merged, vec![(4, 30)]);
+        // Without the group, the spline of the other 29 points.
+        let others: Vec<usize> = (0..30).filter(|&j| j != 4).collect();
+        let s: Vec<_> = others.iter().map(|&j| src[j]).collect();
+        let d: Vec<_> = others.iter().map(|&j| dst[j]).collect();
+        let refit = Tps::fit(&s, &d, 0.0).unwrap().tps;
+        let q = refit.eval(src[4].0, src[4].1);
+        for (i, r) in [(4usize, loo.residuals[4]), (30, loo.residuals[30])] {
+            assert!((r.0 - (q.0 - dst[i].0)).abs() < 1e-6, "{i}: {r:?}");
+            assert!((r.1 - (q.1 - dst[i].1)).abs() < 1e-6, "{i}: {r:?}");
+        }
+        // Three points: nothing is left to fit without one of them.
+        let p = vec![(0.0, 0.0), (1.0, 0.0), (0.0, 1.0)];
+        let l = Tps::leave_one_out(&p, &p, 0.0).unwrap();
+        assert!(l.residuals.iter().all(|r| r.0.is_nan() && r.1.is_nan()));
     }
 
     #[test]
