@@ -118,7 +118,8 @@ fn haversine_km(a: (f64, f64), b: (f64, f64)) -> f64 {
 }
 
 /// The temporal filter over a timelapse: `frames[k]` are the GCPs of the
-/// frame taken `times_s[k]` seconds after any fixed epoch. Disables
+/// frame taken `times_s[k]` seconds after any fixed epoch (strictly
+/// increasing; a frame that failed is simply absent). Disables
 /// outliers (reason [`Rejection::TemporalOutlier`]) and, with
 /// `cfg.impute`, fills short gaps: a track's temporal outlier is moved to
 /// its fitted position and re-enabled, a track absent from a frame gets a
@@ -140,6 +141,18 @@ pub fn temporal_filter(
         return Err(Error::param(
             "timelapse",
             format!("frame {i} has a non-finite time"),
+        ));
+    }
+    // Gaps are found between neighbouring frames, so the order matters.
+    if let Some(i) = (1..times_s.len()).find(|&i| !(times_s[i] > times_s[i - 1])) {
+        return Err(Error::param(
+            "timelapse",
+            format!(
+                "frames must be in strictly increasing time order; frame {i} ({} s) follows frame {} ({} s)",
+                times_s[i],
+                i - 1,
+                times_s[i - 1]
+            ),
         ));
     }
     if cfg.degree > 3 || !(cfg.sigma > 0.0) || !(cfg.min_reject_km >= 0.0) {
@@ -443,6 +456,8 @@ mod tests {
             assert_eq!((g.gcp.pixel, g.gcp.line), (20.5, 0.5));
         }
         assert!(find(15, 3).is_none());
+        let mut two = vec![Vec::new(), Vec::new()];
+        assert!(temporal_filter(&[1.0, 1.0], &mut two, &cfg).is_err());
         assert_eq!(stats.imputed, 2 + 3);
         // Nothing else was touched.
         let enabled: usize = frames

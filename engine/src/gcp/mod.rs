@@ -301,10 +301,11 @@ pub struct TimelapseStats {
     pub folds: Vec<usize>,
 }
 
-/// The temporal, spatial and fold filters over the frames of a timelapse
-/// (any order; frames that failed are simply absent). Returns the filtered
-/// frames in the input order; check each with [`GcpSet::check`] for its
-/// status (a frame can end up with too few GCPs).
+/// The temporal, spatial and fold filters over the frames of a timelapse,
+/// in increasing time order (frames that failed are simply absent: a
+/// missing frame is a longer gap). Returns the filtered frames in the same
+/// order; check each with [`GcpSet::check`] for its status (a frame can end
+/// up with too few GCPs).
 pub fn filter_timelapse(
     frames: &[GcpSet],
     cfg: &TimelapseConfig,
@@ -478,7 +479,7 @@ mod tests {
             set.model.stats
         );
         // ±0.5 px match noise averaged over ~300 matches by 6 coefficients.
-        assert!(med < 0.15 && p95 < 0.4, "median {med} p95 {p95} px");
+        assert!(med < 0.1 && p95 < 0.2, "median {med} p95 {p95} px");
         assert!(set.rejected(Rejection::Fold).is_empty());
         // The .points file: LOO residuals are small and the file reads back.
         let dir = tempfile::tempdir().unwrap();
