@@ -8,8 +8,10 @@
 //! it: a grid pixel is kept when it lies inside the convex hull of the photo
 //! positions of the matches the model used, or within
 //! [`GridConfig::support_margin_px`] of that hull. Grid pixels outside it,
-//! those that map outside the render, and those whose render ray misses the
-//! Earth are dropped (counted in [`GridStats`]).
+//! those that map outside the render, those whose render ray misses the
+//! Earth and those seen more obliquely than
+//! [`GridConfig::max_view_angle_deg`] are dropped (counted in
+//! [`GridStats`]).
 
 use serde::{Deserialize, Serialize};
 
@@ -34,6 +36,11 @@ pub struct GridConfig {
     /// How far outside the convex hull of the used matches a grid pixel may
     /// be and still count as supported, photo px.
     pub support_margin_px: f64,
+    /// Largest viewing angle of a GCP: the angle at the ground point between
+    /// the local vertical and the direction to the camera, degrees (90 =
+    /// no limit). Near the limb a pixel covers tens of km and the ground
+    /// position is poorly defined.
+    pub max_view_angle_deg: f64,
 }
 
 impl Default for GridConfig {
@@ -44,6 +51,7 @@ impl Default for GridConfig {
             step_px: 0.0,
             margin_px: 16.0,
             support_margin_px: 50.0,
+            max_view_angle_deg: 75.0,
         }
     }
 }
@@ -93,6 +101,8 @@ pub struct GridStats {
     pub outside_render: usize,
     /// Their render ray misses the Earth.
     pub off_earth: usize,
+    /// Seen more obliquely than `max_view_angle_deg`.
+    pub too_oblique: usize,
     /// Kept as GCPs.
     pub kept: usize,
 }
@@ -209,6 +219,18 @@ pub fn distance_to_hull(hull: &[(f64, f64)], q: (f64, f64)) -> f64 {
     }
 }
 
+/// Angle at the ground point `g` between the local vertical and the
+/// direction to the camera, radians.
+pub fn view_angle_rad(cam: &Camera, earth: &EarthModel, g: crate::earth::Geodetic) -> f64 {
+    let p = earth.to_ecef(g);
+    let to_cam = (cam.position_ecef_m - p).normalize();
+    earth
+        .up(g.lat_rad, g.lon_rad)
+        .dot(to_cam)
+        .clamp(-1.0, 1.0)
+        .acos()
+}
+
 /// Maps the grid of a `photo_w × photo_h` photo through `model` into the
 /// render of `render_cam` (whose intrinsics give the render size) and
 /// ray-casts each render pixel to lon/lat. `support` are the photo positions
@@ -230,6 +252,7 @@ pub fn grid_gcps(
         f64::from(render_cam.intrinsics.width_px),
         f64::from(render_cam.intrinsics.height_px),
     );
+    let max_angle = cfg.max_view_angle_deg.to_radians();
     let mut stats = GridStats {
         grid_points: grid.len(),
         ..GridStats::default()
@@ -249,6 +272,10 @@ pub fn grid_gcps(
             stats.off_earth += 1;
             continue;
         };
+        if view_angle_rad(render_cam, earth, g) > max_angle {
+            stats.too_oblique += 1;
+            continue;
+        }
         out.push(TrackedGcp {
             track,
             gcp: Gcp {
@@ -394,9 +421,31 @@ pub(crate) mod tests {
             "{stats:?}"
         );
         assert_eq!(
-            stats.kept + stats.unsupported + stats.outside_render + stats.off_earth,
+            stats.kept
+                + stats.unsupported
+                + stats.outside_render
+                + stats.off_earth
+                + stats.too_oblique,
             240
         );
+        assert_eq!(
+            stats.too_oblique, 0,
+            "30° pitch with a 65° lens stays under 75°"
+        );
+        // A 40° limit removes the far (top) rows, and only GCPs seen at > 40°.
+        let strict = GridConfig {
+            max_view_angle_deg: 40.0,
+            ..cfg.clone()
+        };
+        let (g40, s40) = grid_gcps(&model, &photo, 1064, 708, &cam, &earth, None, &strict).unwrap();
+        assert!(
+            s40.too_oblique > 20 && s40.kept + s40.too_oblique == stats.kept,
+            "{s40:?}"
+        );
+        for g in &g40 {
+            let ground = Geodetic::from_degrees(g.gcp.lat_deg, g.gcp.lon_deg, 0.0);
+            assert!(view_angle_rad(&cam, &earth, ground).to_degrees() <= 40.0);
+        }
         for g in &gcps {
             let truth = warp((g.gcp.pixel, g.gcp.line));
             let ground = Geodetic::from_degrees(g.gcp.lat_deg, g.gcp.lon_deg, 0.0);

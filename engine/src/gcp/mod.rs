@@ -572,6 +572,21 @@ mod tests {
         );
     }
 
+    #[test]
+    fn configs_read_partially_and_name_unknown_keys() {
+        let c: GcpConfig = serde_json::from_str(
+            r#"{"grid": {"n_cols": 10, "max_view_angle_deg": 60}, "min_gcps": 8}"#,
+        )
+        .unwrap();
+        assert_eq!((c.grid.n_cols, c.grid.n_rows, c.min_gcps), (10, 27, 8));
+        assert_eq!(c.model, ModelConfig::default());
+        let e = serde_json::from_str::<GcpConfig>(r#"{"grid": {"spacing": 3}}"#).unwrap_err();
+        assert!(e.to_string().contains("spacing"), "{e}");
+        let t: TimelapseConfig =
+            serde_json::from_str(r#"{"temporal": {"impute": true, "max_gap_s": 30}}"#).unwrap();
+        assert!(t.temporal.impute && t.temporal.max_gap_s == 30.0 && t.spatial_filter);
+    }
+
     /// A timelapse of 12 frames 2 s apart along the orbit, frame 6 missing;
     /// one GCP of frame 4 corrupted by 30 km: the temporal filter rejects it
     /// and little else.
