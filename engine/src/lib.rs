@@ -14,6 +14,7 @@
 pub mod camera;
 pub mod earth;
 pub mod error;
+pub mod georef;
 pub mod io;
 pub mod matcher;
 pub mod orbit;

@@ -115,6 +115,21 @@ pub fn write_geotiff_f64(
     write_float_bands(path, width, height, bands, descriptions, geotransform, epsg)
 }
 
+/// As [`write_geotiff_f64`] without georeferencing and with a finite
+/// `nodata` value declared instead of NaN (non-finite samples must already
+/// have been replaced by it): for readers that compare with nodata by `==`,
+/// such as GDAL's geolocation-array transformer.
+pub fn write_geotiff_f64_nodata(
+    path: &Path,
+    width: usize,
+    height: usize,
+    bands: &[&[f64]],
+    descriptions: &[&str],
+    nodata: f64,
+) -> Result<()> {
+    write_float_bands_with(path, width, height, bands, descriptions, None, None, nodata)
+}
+
 fn write_float_bands<T: gdal::raster::GdalType + Copy>(
     path: &Path,
     width: usize,
@@ -123,6 +138,29 @@ fn write_float_bands<T: gdal::raster::GdalType + Copy>(
     descriptions: &[&str],
     geotransform: Option<GeoTransform>,
     epsg: Option<u32>,
+) -> Result<()> {
+    write_float_bands_with(
+        path,
+        width,
+        height,
+        bands,
+        descriptions,
+        geotransform,
+        epsg,
+        f64::NAN,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_float_bands_with<T: gdal::raster::GdalType + Copy>(
+    path: &Path,
+    width: usize,
+    height: usize,
+    bands: &[&[T]],
+    descriptions: &[&str],
+    geotransform: Option<GeoTransform>,
+    epsg: Option<u32>,
+    nodata: f64,
 ) -> Result<()> {
     for (i, b) in bands.iter().enumerate() {
         if b.len() != width * height {
@@ -147,7 +185,7 @@ fn write_float_bands<T: gdal::raster::GdalType + Copy>(
         georeference(&mut ds, path, geotransform, epsg)?;
         for (i, data) in bands.iter().enumerate() {
             let mut band = ds.rasterband(i + 1).map_err(|e| gdal_err(path, e))?;
-            band.set_no_data_value(Some(f64::NAN))
+            band.set_no_data_value(Some(nodata))
                 .map_err(|e| gdal_err(path, e))?;
             if let Some(d) = descriptions.get(i) {
                 band.set_description(d).map_err(|e| gdal_err(path, e))?;

@@ -1,0 +1,312 @@
+//! Tests of the georeferencing outputs, side by side with GDAL's own tools
+//! (gdalinfo, gdalwarp -tps) on the files written here.
+
+use super::*;
+use crate::testing::repo_data;
+use crate::warp::synthetic::{SyntheticCamera, coordinate_bands};
+use std::process::Command;
+
+/// gdal-bin present? Missing: a notice and a skip, a failure under CI=true.
+pub(crate) fn gdal_tools_available() -> bool {
+    let ok = Command::new("gdalwarp")
+        .arg("--version")
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !ok {
+        if std::env::var("CI").map(|v| v == "true").unwrap_or(false) {
+            panic!("CI=true but gdalwarp (gdal-bin) is not installed");
+        }
+        eprintln!("notice: skipping a GDAL side-by-side test, gdalwarp not found");
+    }
+    ok
+}
+
+pub(crate) fn run(cmd: &mut Command) -> String {
+    let o = cmd.output().unwrap();
+    assert!(
+        o.status.success(),
+        "{cmd:?} failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// `gdalwarp` onto exactly `grid` (EPSG:4326), with extra arguments.
+pub(crate) fn gdalwarp_onto(src: &Path, out: &Path, grid: &GeoGrid, extra: &[&str]) {
+    let (xmin, ymin, xmax, ymax) = grid.extent();
+    let mut cmd = Command::new("gdalwarp");
+    cmd.args(["-q", "-overwrite", "-t_srs", "EPSG:4326", "-te"])
+        .args([xmin, ymin, xmax, ymax].map(|v| format!("{v:.15}")))
+        .arg("-ts")
+        .args([grid.width.to_string(), grid.height.to_string()])
+        .args(extra)
+        .arg(src)
+        .arg(out);
+    run(&mut cmd);
+}
+
+/// The bundled 640×426 photo and 200 GCPs of the peer camera at its size.
+fn photo_and_gcps() -> (PathBuf, image::RgbImage, Vec<Gcp>) {
+    let path = repo_data("photos/ISS053-E-13244.JPG");
+    let photo = image::open(&path).unwrap().to_rgb8();
+    let cam = SyntheticCamera::peer().scaled(f64::from(photo.width()) / 4256.0);
+    assert_eq!((cam.width, cam.height), photo.dimensions());
+    (path, photo, cam.gcps(200, 77))
+}
+
+#[test]
+fn georeference_checks_fits_and_warps() {
+    let (_, photo, gcps) = photo_and_gcps();
+    let e = georeference(&photo, &gcps[..5], &GeorefOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("too_few_gcps"), "{e}");
+    let mut bad = gcps.clone();
+    bad[10].lat_deg = f64::INFINITY;
+    let e = georeference(&photo, &bad, &GeorefOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("non_finite_gcp"), "{e}");
+    let neg = GeorefOptions {
+        lambda: -1.0,
+        ..GeorefOptions::default()
+    };
+    assert!(georeference(&photo, &gcps, &neg).is_err());
+
+    let g = georeference(&photo, &gcps, &GeorefOptions::default()).unwrap();
+    assert_eq!(g.rgba.dimensions(), (g.grid.width, g.grid.height));
+    assert_eq!(g.stats.gcps, 200);
+    assert_eq!(g.stats.merged, 0);
+    assert!(
+        g.stats.gcp_rms_px < 1e-6,
+        "λ = 0 interpolates: {:?}",
+        g.stats
+    );
+    assert_eq!(g.stats.mesh.unconverged_triangles, 0);
+    // The peer camera is ~137 m/px at 4256 px wide: 6.65x coarser here.
+    assert!(
+        (g.stats.gsd_m / (137.1 * 4256.0 / 640.0) - 1.0).abs() < 0.03,
+        "{:?}",
+        g.stats
+    );
+    // A footprint of about the photo's pixel count, as a quadrilateral-ish
+    // shape inside its bounding grid.
+    let n = f64::from(photo.width() * photo.height());
+    let v = g.stats.valid_pixels as f64;
+    assert!(v > 0.6 * n && v < 1.6 * n, "{v} valid vs {n} photo pixels");
+
+    // Smoothing: the spline no longer passes through the GCPs exactly, but
+    // stays close on these exact ones.
+    let smooth = GeorefOptions {
+        lambda: 1e-4,
+        resampling: Resampling::Nearest,
+        ..GeorefOptions::default()
+    };
+    let s = georeference(&photo, &gcps, &smooth).unwrap();
+    assert!(
+        s.stats.gcp_rms_px > 1e-6 && s.stats.gcp_rms_px < 2.0,
+        "{:?}",
+        s.stats
+    );
+    // Nearest keeps the photo's colours exactly.
+    let palette: std::collections::HashSet<[u8; 3]> = photo.pixels().map(|p| p.0).collect();
+    assert!(
+        s.rgba
+            .pixels()
+            .filter(|p| p[3] == 255)
+            .all(|p| palette.contains(&[p[0], p[1], p[2]]))
+    );
+    // A fixed grid is used as given.
+    let fixed = GeorefOptions {
+        grid: Some(g.grid),
+        ..GeorefOptions::default()
+    };
+    let f = georeference(&photo, &gcps[..100], &fixed).unwrap();
+    assert_eq!(f.grid, g.grid);
+}
+
+/// Everything the pipeline writes for a frame, opened with GDAL's own tools;
+/// `gdalwarp -tps` on the VRT agrees with the native rectified image.
+#[test]
+fn outputs_open_in_gdal_and_the_vrt_redoes_the_warp() {
+    if !gdal_tools_available() {
+        return;
+    }
+    let (photo_path, photo, gcps) = photo_and_gcps();
+    let dir = tempfile::tempdir().unwrap();
+    let id = "ISS053-E-13244";
+    let g = georeference(&photo, &gcps, &GeorefOptions::default()).unwrap();
+    let paths = write_outputs(dir.path(), id, &photo_path, &g, &gcps).unwrap();
+    assert_eq!(paths, output_paths(dir.path(), id));
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+
+    // The GeoTIFF: EPSG:4326, north-up geotransform, tiled, DEFLATE, alpha.
+    let info = run(Command::new("gdalinfo").arg(&paths.rect_tif));
+    for needle in [
+        "ID[\"EPSG\",4326]",
+        "Block=256x256",
+        "COMPRESSION=DEFLATE",
+        "ColorInterp=Alpha",
+        "AREA_OR_POINT=Area",
+    ] {
+        assert!(info.contains(needle), "gdalinfo lacks {needle}:\n{info}");
+    }
+    let r = crate::io::read_raster(&paths.rect_tif).unwrap();
+    assert_eq!(r.geotransform, g.grid.geotransform());
+    assert_eq!((r.width as u32, r.height as u32), g.rgba.dimensions());
+    for (i, p) in g.rgba.pixels().enumerate().step_by(97) {
+        for c in 0..4 {
+            assert_eq!(r.bands[c][i], f32::from(p[c]));
+        }
+    }
+
+    // The VRT: GDAL sees the photo's size and bands and our exact GCPs.
+    let info = run(Command::new("gdalinfo").arg(&paths.vrt));
+    assert!(info.contains("Size is 640, 426"), "{info}");
+    assert!(info.contains("GCP Projection"), "{info}");
+    let (back, _) = crate::io::vrt::read_gcps(&paths.vrt).unwrap();
+    assert_eq!(back, gcps);
+
+    // gdalwarp -tps on the VRT (nearest: no kernel widening where output
+    // pixels are larger than the photo's) vs the native nearest warp.
+    let near = georeference(
+        &photo,
+        &gcps,
+        &GeorefOptions {
+            resampling: Resampling::Nearest,
+            ..GeorefOptions::default()
+        },
+    )
+    .unwrap();
+    let gdal_out = dir.path().join("gdal_near.tif");
+    gdalwarp_onto(
+        &paths.vrt,
+        &gdal_out,
+        &g.grid,
+        &["-tps", "-r", "near", "-et", "0", "-dstalpha"],
+    );
+    let gd = crate::io::read_raster(&gdal_out).unwrap();
+    let (mut n, mut sum_abs, mut alpha_mismatch) = (0usize, 0.0f64, 0usize);
+    for (i, p) in near.rgba.pixels().enumerate() {
+        let (a_ours, a_gdal) = (p[3] > 0, gd.bands[3][i] > 0.0);
+        if a_ours != a_gdal {
+            alpha_mismatch += 1;
+            continue;
+        }
+        if a_ours {
+            for c in 0..3 {
+                sum_abs += f64::from((f32::from(p[c]) - gd.bands[c][i]).abs());
+            }
+            n += 1;
+        }
+    }
+    let mean_abs = sum_abs / (3 * n) as f64;
+    eprintln!(
+        "gdalwarp -tps -r near on the VRT: {n} pixels, mean |diff| {mean_abs:.3} DN, {alpha_mismatch} coverage mismatches"
+    );
+    assert!(n as f64 > 0.6 * f64::from(640 * 426), "{n}");
+    assert!(
+        (alpha_mismatch as f64) < 0.01 * n as f64,
+        "{alpha_mismatch}"
+    );
+    // Two JPEG decoders (libjpeg vs image-rs) and nearest picks flipping
+    // where the mesh (≤ 0.125 px) and the exact spline straddle a pixel edge.
+    assert!(mean_abs < 2.0, "mean |diff| {mean_abs} DN");
+
+    // The same VRT writer over a coordinate image (each pixel holds its own
+    // centre): the source position every output pixel sampled, GDAL vs the
+    // native warp, in source pixels.
+    let (cols, rows) = coordinate_bands(640, 426);
+    let coords = dir.path().join("coords.tif");
+    crate::io::write_geotiff_f32(&coords, 640, 426, &[&cols, &rows], &[], None, None).unwrap();
+    let coords_vrt = dir.path().join("coords.vrt");
+    write_gcp_vrt(&coords_vrt, &coords, &gcps, Some((640, 426))).unwrap();
+    let gdal_coords = dir.path().join("gdal_coords.tif");
+    gdalwarp_onto(
+        &coords_vrt,
+        &gdal_coords,
+        &g.grid,
+        &["-tps", "-r", "bilinear", "-et", "0", "-dstnodata", "-9999"],
+    );
+    let gc = crate::io::read_raster(&gdal_coords).unwrap();
+    let mesh = warp::build_warp_mesh(&g.inverse, &g.grid, 640, 426, 0.125).unwrap();
+    let ours = warp::resample::source_positions(&mesh);
+    let (mut m, mut sum2, mut worst) = (0usize, 0.0f64, 0.0f64);
+    for i in 0..gc.bands[0].len() {
+        let (gp, gl) = (gc.bands[0][i], gc.bands[1][i]);
+        // Where bilinear interpolation of the ramp is exact (1 px inside).
+        if gp == -9999.0 || !(gp > 1.0 && gp < 639.0 && gl > 1.0 && gl < 425.0) {
+            continue;
+        }
+        let d = (ours[2 * i] - f64::from(gp)).hypot(ours[2 * i + 1] - f64::from(gl));
+        sum2 += d * d;
+        worst = worst.max(d);
+        m += 1;
+    }
+    let rms = (sum2 / m as f64).sqrt();
+    eprintln!(
+        "gdalwarp -tps -et 0 on the coordinate VRT: {m} pixels, RMS {rms:.4} px, max {worst:.4} px"
+    );
+    assert!(m as f64 > 0.5 * f64::from(640 * 426), "{m}");
+    assert!(rms <= 0.25, "RMS {rms} source px vs gdalwarp -tps");
+    assert!(worst < 0.5, "max {worst} source px vs gdalwarp -tps");
+
+    // The pixel mapping: one row per GCP, geoX/geoY from the geotransform,
+    // and the rectified image's inverse spline sends mapX/mapY back to
+    // sourceX/sourceY.
+    let csv = std::fs::read_to_string(&paths.pixel_mapping_csv).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("sourceX,sourceY,mapX,mapY,geoX,geoY"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), gcps.len());
+    let gt = r.geotransform;
+    for (row, gcp) in rows.iter().zip(&gcps) {
+        assert!((row[0] - gcp.pixel).abs() < 1e-4 && (row[1] - gcp.line).abs() < 1e-4);
+        let (lon, lat) = (gt[0] + row[4] * gt[1], gt[3] + row[5] * gt[5]);
+        // 1e-4 rectified px of rounding in the CSV.
+        assert!((lon - row[2]).abs() < 1e-4 * gt[1] + 1e-10, "{row:?}");
+        assert!((lat - row[3]).abs() < -1e-4 * gt[5] + 1e-10, "{row:?}");
+        let (p, l) = g.inverse.eval(row[2], row[3]);
+        assert!((p - row[0]).abs() < 1e-3 && (l - row[1]).abs() < 1e-3);
+        assert!(row[4] >= 0.0 && row[4] <= f64::from(g.grid.width));
+        assert!(row[5] >= 0.0 && row[5] <= f64::from(g.grid.height));
+    }
+}
+
+#[test]
+fn comparison_png_shows_both_halves_with_markers() {
+    let (_, photo, gcps) = photo_and_gcps();
+    let g = georeference(&photo, &gcps, &GeorefOptions::default()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("cmp.png");
+    write_comparison_png(&p, &photo, &g, &gcps, 300).unwrap();
+    let img = image::open(&p).unwrap().to_rgb8();
+    assert_eq!(img.height(), 300);
+    let wl = (640.0f64 * 300.0 / 426.0).round() as u32;
+    let wr = (f64::from(g.grid.width) * 300.0 / f64::from(g.grid.height)).round() as u32;
+    assert_eq!(img.width(), wl + 4 + wr);
+    let count = |x0: u32, x1: u32, c: [u8; 3]| {
+        (x0..x1)
+            .flat_map(|x| (0..300).map(move |y| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 == c)
+            .count()
+    };
+    assert!(
+        count(0, wl, [0, 255, 0]) > 200,
+        "green GCP crosses on the photo"
+    );
+    assert!(
+        count(wl + 4, wl + 4 + wr, [255, 40, 40]) > 200,
+        "red crosses on the rectified half"
+    );
+    assert_eq!(count(0, wl, [255, 40, 40]), 0);
+    // No-data grey fills the rectified half outside the footprint.
+    assert!(count(wl + 4, wl + 4 + wr, NO_DATA_GREY) > 1000);
+    assert!(comparison_due(0, 10) && comparison_due(20, 10) && !comparison_due(5, 10));
+    assert!(!comparison_due(0, 0));
+    assert!(comparison_image(&photo, &g, &gcps, 0).is_err());
+}
