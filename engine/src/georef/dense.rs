@@ -68,17 +68,24 @@ pub struct DenseOptions {
     pub max_local_residual_px: f64,
     /// Add the points along the edge of the usable area.
     pub edge_points: bool,
+    /// Refine the grid where the viewing angle exceeds this, radians: each
+    /// grid cell with a corner beyond it and all four corners usable gets
+    /// its centre and edge midpoints too (twice the density along each
+    /// axis in the far field, where the spline needs it most). At or above
+    /// `max_view_angle_rad`: no refinement.
+    pub far_field_refine_above_rad: f64,
 }
 
 impl Default for DenseOptions {
     fn default() -> Self {
         DenseOptions {
-            grid_points: 2000,
+            grid_points: 1200,
             max_view_angle_rad: 75f64.to_radians(),
             support_radius_frac: 0.08,
             min_support_matches: 3,
             max_local_residual_px: 2.0,
             edge_points: true,
+            far_field_refine_above_rad: 60f64.to_radians(),
         }
     }
 }
@@ -96,6 +103,8 @@ pub struct SupportMatch {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SampleKind {
     Grid,
+    /// Centre or edge midpoint of a far-field grid cell.
+    FarField,
     Border,
     /// Just inside the edge of the usable area (limb / viewing-angle limit).
     UsableEdge,
@@ -318,6 +327,50 @@ pub fn dense_gcps(
     positions.extend(grid_pos.iter().map(|&p| (p, SampleKind::Grid)));
     samples.extend(grid.iter().copied());
 
+    // Far-field refinement: the centre and the four edge midpoints of each
+    // cell with a corner beyond the threshold (all four corners usable), on
+    // the half-spacing lattice (integer keys, so shared midpoints are
+    // added once).
+    let steep =
+        |s: &Sample| matches!(*s, Sample::Usable(_, a) if a > opts.far_field_refine_above_rad);
+    let usable = |s: &Sample| matches!(s, Sample::Usable(..));
+    let mut half = std::collections::BTreeSet::new();
+    if opts.far_field_refine_above_rad < max_a {
+        for j in 0..rows - 1 {
+            for i in 0..cols - 1 {
+                let c = [
+                    j * cols + i,
+                    j * cols + i + 1,
+                    (j + 1) * cols + i,
+                    (j + 1) * cols + i + 1,
+                ];
+                if !c.iter().all(|&k| usable(&grid[k])) || !c.iter().any(|&k| steep(&grid[k])) {
+                    continue;
+                }
+                let (a, b) = (2 * i, 2 * j);
+                for key in [
+                    (a + 1, b + 1),
+                    (a + 1, b),
+                    (a + 1, b + 2),
+                    (a, b + 1),
+                    (a + 2, b + 1),
+                ] {
+                    half.insert(key);
+                }
+            }
+        }
+    }
+    let far: Vec<(f64, f64)> = half
+        .iter()
+        .map(|&(a, b)| ((a as f64 * 0.5 + 0.5) * dx, (b as f64 * 0.5 + 0.5) * dy))
+        .collect();
+    samples.extend(
+        far.par_iter()
+            .map(|&p| sample(camera, earth, terrain, max_a, p))
+            .collect::<Vec<_>>(),
+    );
+    positions.extend(far.iter().map(|&p| (p, SampleKind::FarField)));
+
     // The border ring at the grid spacing (corners included once).
     let mut ring = Vec::new();
     for i in 0..=cols {
@@ -339,7 +392,6 @@ pub fn dense_gcps(
 
     // Edge of the usable area between neighbouring grid samples.
     if opts.edge_points {
-        let usable = |s: &Sample| matches!(s, Sample::Usable(..));
         let mut pairs = Vec::new();
         for j in 0..rows {
             for i in 0..cols {

@@ -340,15 +340,25 @@ fn dense_camera_gcps_beat_random_gcps_on_check_points() {
     let cam = oblique_camera(&earth, 4);
     let max_a = 75f64.to_radians();
     let checks = usable_positions(&cam, &earth, 4000, max_a, 1234);
-    let dense = dense_gcps(
-        &cam,
-        &earth,
-        None,
-        &all_supported(&cam, &earth),
-        &DenseOptions::default(),
-    )
-    .unwrap()
-    .enabled();
+    let matches = all_supported(&cam, &earth);
+    let dense = dense_gcps(&cam, &earth, None, &matches, &DenseOptions::default())
+        .unwrap()
+        .enabled();
+    // The same without the far-field refinement, with at least as many GCPs.
+    let mut uniform_opts = DenseOptions {
+        grid_points: dense.len(),
+        far_field_refine_above_rad: DenseOptions::default().max_view_angle_rad,
+        ..DenseOptions::default()
+    };
+    let uniform = loop {
+        let u = dense_gcps(&cam, &earth, None, &matches, &uniform_opts)
+            .unwrap()
+            .enabled();
+        if u.len() >= dense.len() {
+            break u;
+        }
+        uniform_opts.grid_points += uniform_opts.grid_points / 10;
+    };
     let mut rows = Vec::new();
     for (label, gcps) in [
         (
@@ -365,6 +375,7 @@ fn dense_camera_gcps_beat_random_gcps_on_check_points() {
                 .map(|p| exact_gcp(&cam, &earth, p))
                 .collect(),
         ),
+        ("dense uniform", uniform),
         ("dense camera", dense.clone()),
     ] {
         let inverse = warp::fit_ground_to_image(&gcps, 0.0).unwrap().tps;
@@ -389,7 +400,9 @@ fn dense_camera_gcps_beat_random_gcps_on_check_points() {
         );
         rows.push((label, all, below60));
     }
-    let (r150, r500, d) = (rows[0].1, rows[1].1, rows[2].1);
+    let (r150, r500, u, d) = (rows[0].1, rows[1].1, rows[2].1, rows[3].1);
+    // The far-field refinement pays at (at most) equal count.
+    assert!(d.2 < u.2, "refined p95 {} vs uniform {}", d.2, u.2);
     assert!(dense.len() >= 1000);
     // Density wins, by a wide margin where it matters (p95).
     assert!(r500.1 < r150.1 && r500.2 < r150.2, "{rows:?}");
@@ -408,6 +421,6 @@ fn dense_camera_gcps_beat_random_gcps_on_check_points() {
     // The goal for an oblique 24–28 mm frame below 60°: median
     // ≤ 150 m, p95 ≤ 500 m (here with a perfect camera model, so the TPS
     // through the dense GCPs must meet it with room to spare).
-    let d60 = rows[2].2;
+    let d60 = rows[3].2;
     assert!(d60.1 <= 150.0 && d60.2 <= 500.0, "dense below 60°: {d60:?}");
 }
