@@ -262,9 +262,10 @@ pub fn write_geolocation(
         ));
     }
     let steps = [layout.pixel_step, layout.line_step];
-    if !steps.iter().all(|s| s.is_finite() && *s > 0.0)
-        || !(layout.pixel_offset.is_finite() && layout.line_offset.is_finite())
-    {
+    let valid = steps.iter().all(|s| s.is_finite() && *s > 0.0)
+        && layout.pixel_offset.is_finite()
+        && layout.line_offset.is_finite();
+    if !valid {
         return Err(Error::param(
             "geolocation layout",
             format!("need finite offsets and steps > 0: {layout:?}"),
