@@ -96,6 +96,8 @@ pub struct Georef {
     pub inverse: Tps,
     /// `(kept, merged)` GCP indices folded together (same source position).
     pub merged: Vec<(usize, usize)>,
+    /// Width and height of the photo that was warped, pixels.
+    pub photo_size: (u32, u32),
     pub stats: GeorefStats,
 }
 
@@ -147,6 +149,7 @@ pub fn georeference(photo: &image::RgbImage, gcps: &[Gcp], opts: &GeorefOptions)
         rgba: out.rgba,
         inverse,
         merged: fit.merged,
+        photo_size: (w, h),
     })
 }
 
@@ -168,8 +171,8 @@ pub fn output_paths(dir: &Path, id: &str) -> GeorefPaths {
 }
 
 /// Writes `<id>_rect.tif`, `<id>.vrt` (over `photo_path`, which must be the
-/// photo that was georeferenced) and `<id>_pixel_mapping.csv` into `dir`,
-/// each atomically.
+/// photo that was georeferenced: its size is checked) and
+/// `<id>_pixel_mapping.csv` into `dir`, each atomically.
 pub fn write_outputs(
     dir: &Path,
     id: &str,
@@ -178,8 +181,9 @@ pub fn write_outputs(
     gcps: &[Gcp],
 ) -> Result<GeorefPaths> {
     let paths = output_paths(dir, id);
+    // The VRT first: it checks the photo, before the large GeoTIFF is made.
+    write_gcp_vrt(&paths.vrt, photo_path, gcps, Some(georef.photo_size))?;
     write_rectified_geotiff(&paths.rect_tif, georef)?;
-    write_gcp_vrt(&paths.vrt, photo_path, gcps, None)?;
     write_pixel_mapping_csv(&paths.pixel_mapping_csv, &georef.grid, gcps)?;
     Ok(paths)
 }

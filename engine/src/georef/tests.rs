@@ -133,6 +133,12 @@ fn outputs_open_in_gdal_and_the_vrt_redoes_the_warp() {
     let dir = tempfile::tempdir().unwrap();
     let id = "ISS053-E-13244";
     let g = georeference(&photo, &gcps, &GeorefOptions::default()).unwrap();
+    // A photo of another size is refused before anything is written.
+    let other = repo_data("photos/ISS067-E-364481.JPG");
+    assert_eq!(image::open(&other).unwrap().height(), 427);
+    let e = write_outputs(dir.path(), id, &other, &g, &gcps).unwrap_err();
+    assert!(e.to_string().contains("ISS067-E-364481.JPG"), "{e}");
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
     let paths = write_outputs(dir.path(), id, &photo_path, &g, &gcps).unwrap();
     assert_eq!(paths, output_paths(dir.path(), id));
     let leftovers: Vec<_> = std::fs::read_dir(dir.path())
