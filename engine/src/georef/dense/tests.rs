@@ -9,6 +9,12 @@ use crate::warp::{self, Tps};
 /// above 35° N 15° E, pitched 50° off nadir towards yaw 20° (North mode):
 /// the top of the frame is past the limb.
 fn oblique_camera(earth: &EarthModel, div: u32) -> Camera {
+    oblique_camera_yawed(earth, div, 0.0)
+}
+
+/// [`oblique_camera`] with its yaw off by `dyaw_deg` (a camera fit that
+/// is slightly wrong).
+fn oblique_camera_yawed(earth: &EarthModel, div: u32, dyaw_deg: f64) -> Camera {
     let k = Intrinsics {
         width_px: 4256 / div,
         height_px: 2832 / div,
@@ -20,7 +26,7 @@ fn oblique_camera(earth: &EarthModel, div: u32) -> Camera {
     let g = Geodetic::from_degrees(35.0, 15.0, 420_000.0);
     let enu = Enu::at(g.lat_rad, g.lon_rad);
     let vel = (enu.north + enu.east) * 5_400.0;
-    let p = Pointing::from_degrees(20.0, 50.0, 0.0, OrientationMode::North);
+    let p = Pointing::from_degrees(20.0 + dyaw_deg, 50.0, 0.0, OrientationMode::North);
     Camera::place(k, earth, earth.to_ecef(g), vel, &p)
 }
 
@@ -377,6 +383,18 @@ fn dense_camera_gcps_beat_random_gcps_on_check_points() {
         ),
         ("dense uniform", uniform),
         ("dense camera", dense.clone()),
+        (
+            "dense, yaw+0.01°",
+            dense_gcps(
+                &oblique_camera_yawed(&earth, 4, 0.01),
+                &earth,
+                None,
+                &matches,
+                &DenseOptions::default(),
+            )
+            .unwrap()
+            .enabled(),
+        ),
     ] {
         let inverse = warp::fit_ground_to_image(&gcps, 0.0).unwrap().tps;
         let errs = check_errors_m(&cam, &earth, &inverse, &checks);
@@ -423,4 +441,13 @@ fn dense_camera_gcps_beat_random_gcps_on_check_points() {
     // through the dense GCPs must meet it with room to spare).
     let d60 = rows[3].2;
     assert!(d60.1 <= 150.0 && d60.2 <= 500.0, "dense below 60°: {d60:?}");
+    // With a camera 0.01° off in yaw the dense GCPs inherit its error (a
+    // rotation about the vertical moves the ground by 0.01° × the distance
+    // from nadir, ~90–260 m over this footprint): the model, not the
+    // spline, then limits the accuracy.
+    let y = rows[4].1;
+    assert!(
+        y.1 > 10.0 * d.1.max(1.0) && y.1 < 400.0,
+        "yawed dense: {y:?}"
+    );
 }
