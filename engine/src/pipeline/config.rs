@@ -266,8 +266,10 @@ pub struct GeorefSection {
     pub max_error_px: f64,
     /// Write a comparison PNG every N frames (0 = never).
     pub compare_every: usize,
-    /// Also write the per-pixel geolocation arrays (`gdalwarp -geoloc`).
+    /// Also write the per-pixel geolocation arrays (`gdalwarp -geoloc`)
+    /// from the frame's fitted camera, sampled every `geoloc_step_px`.
     pub geoloc: bool,
+    pub geoloc_step_px: u32,
 }
 
 impl Default for GeorefSection {
@@ -278,6 +280,7 @@ impl Default for GeorefSection {
             max_error_px: 0.125,
             compare_every: 10,
             geoloc: true,
+            geoloc_step_px: 8,
         }
     }
 }

@@ -335,3 +335,154 @@ pub fn orient(ctx: &Context, frames: &[Frame], force: bool) -> Result<(Orientati
     o.save(&path)?;
     Ok((o, false))
 }
+
+/// A frame's fitted camera (`gcps/<id>_camera.json`): what the match stage
+/// found, enough to rebuild the [`Camera`] (geolocation arrays, eval).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrameCamera {
+    pub frame: String,
+    /// Frame time used (EXIF + offsets + estimated clock offset), RFC 3339.
+    pub time_utc: chrono::DateTime<chrono::Utc>,
+    pub position_ecef_m: [f64; 3],
+    /// Columns x_cam, y_cam, z_cam in ECEF (column-major 3×3).
+    pub rot_cam_to_ecef: [f64; 9],
+    pub intrinsics: Intrinsics,
+    pub yaw_deg: f64,
+    pub pitch_deg: f64,
+    pub roll_deg: f64,
+    pub focal_scale: f64,
+    /// Reprojection RMS / median of the inlier matches, photo px.
+    pub rms_px: f64,
+    pub median_px: f64,
+    pub inliers: usize,
+    pub observations: usize,
+}
+
+impl FrameCamera {
+    pub fn camera(&self) -> Camera {
+        let p = self.position_ecef_m;
+        Camera {
+            intrinsics: self.intrinsics,
+            position_ecef_m: glam::DVec3::new(p[0], p[1], p[2]),
+            rot_cam_to_ecef: glam::DMat3::from_cols_array(&self.rot_cam_to_ecef),
+        }
+    }
+    pub fn load(path: &Path) -> Result<FrameCamera> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        serde_json::from_str(&text).map_err(|e| Error::decode(path, e.to_string()))
+    }
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|e| Error::param("camera.json", e.to_string()))?;
+        crate::io::write_bytes_atomic(path, text.as_bytes())
+    }
+}
+
+fn create_dir(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
+}
+
+/// First georeferencing (paper §2.7) of every usable frame from its
+/// `.points` file: the paper's checks, the native TPS warp on an EPSG:4326
+/// grid at the photo's resolution, `geo/<id>_rect.tif` (RGB + alpha),
+/// `geo/<id>.vrt` (the GCPs over the photo, for gdalwarp / QGIS),
+/// `geo/<id>_pixel_mapping.csv`, a comparison PNG every
+/// `georef.compare_every` frames, and, when the frame has a fitted camera
+/// and `georef.geoloc`, the geolocation arrays `geo/<id>_geoloc.{tif,vrt}`
+/// (`gdalwarp -geoloc`).
+pub fn georef(
+    ctx: &Context,
+    frames: &[Frame],
+    status: &mut StatusFile,
+    force: bool,
+    mut progress: impl FnMut(&Frame, &FrameStatus),
+) -> Result<()> {
+    let exp = &ctx.exp;
+    let gc = &exp.config.georef;
+    let opts = crate::georef::GeorefOptions {
+        resampling: if gc.resampling == "nearest" {
+            crate::warp::Resampling::Nearest
+        } else {
+            crate::warp::Resampling::Bilinear
+        },
+        lambda: gc.lambda,
+        max_err_px: gc.max_error_px,
+        ..Default::default()
+    };
+    let dir = exp.geo_dir();
+    create_dir(&dir)?;
+    for (index, f) in frames.iter().enumerate() {
+        let Some(photo_path) = f.photo.as_ref() else {
+            continue;
+        };
+        if !status.usable(&f.id) {
+            continue;
+        }
+        let points = exp.points(&f.id);
+        let s = (|| -> Result<FrameStatus> {
+            if !points.exists() {
+                return Ok(FrameStatus::rejected(
+                    "georef",
+                    format!(
+                        "no GCPs: {} is missing (run `issgeo match`)",
+                        points.display()
+                    ),
+                ));
+            }
+            let out = exp.rect_tif(&f.id);
+            if !force && up_to_date(&out, &[photo_path, &points, &exp.config_path]) {
+                return Ok(FrameStatus::ok("georef").with("skipped", 1.0));
+            }
+            let pf = crate::gcp::read_points(&points)?;
+            let gcps = pf.enabled_gcps();
+            if let Err(e) = crate::georef::check_gcps(&gcps, &opts.checks) {
+                return Ok(FrameStatus::rejected(
+                    "georef",
+                    format!("{}: {e} ({})", e.status(), points.display()),
+                )
+                .with("gcps", gcps.len() as f64));
+            }
+            let photo = load_photo(photo_path)?;
+            let g = crate::georef::georeference(&photo, &gcps, &opts)?;
+            let id = f.id.to_string();
+            crate::georef::write_outputs(&dir, &id, photo_path, &g, &gcps)?;
+            if crate::georef::comparison_due(index, gc.compare_every) {
+                crate::georef::write_comparison_png(
+                    &dir.join(format!("{id}_compare.png")),
+                    &photo,
+                    &g,
+                    &gcps,
+                    720,
+                )?;
+            }
+            let cam_path = exp.camera_json(&f.id);
+            if gc.geoloc && cam_path.exists() {
+                let cam = FrameCamera::load(&cam_path)?.camera();
+                let arrays = crate::georef::dense::geolocation_arrays(
+                    &cam,
+                    &ctx.earth,
+                    None,
+                    gc.geoloc_step_px,
+                    exp.config.gcp.max_view_angle_deg.to_radians(),
+                )?;
+                crate::georef::dense::write_geolocation(&dir, &id, photo_path, &arrays)?;
+            }
+            Ok(FrameStatus::ok("georef")
+                .with("gcps", gcps.len() as f64)
+                .with("gsd_m", g.stats.gsd_m)
+                .with("width_px", g.grid.width as f64)
+                .with("height_px", g.grid.height as f64))
+        })()
+        .unwrap_or_else(|e| FrameStatus::rejected("georef", e.to_string()));
+        // Keep the match stage's metrics next to the georef ones.
+        let mut s = s;
+        if let Some(prev) = status.frames.get(&f.id.to_string()) {
+            for (k, v) in &prev.metrics {
+                s.metrics.entry(k.clone()).or_insert(*v);
+            }
+        }
+        progress(f, &s);
+        record(status, f, s);
+    }
+    Ok(())
+}
