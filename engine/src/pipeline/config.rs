@@ -28,10 +28,14 @@ pub struct ExperimentConfig {
     pub camera: CameraSection,
     pub orbit: OrbitSection,
     pub paths: PathsSection,
+    pub orientation: OrientationSection,
     pub search: SearchConfig,
-    pub refine: RefineSection,
+    pub refine: crate::orientation::refine::RefineOptions,
+    pub fit: crate::camera::fit::FitOptions,
     pub matcher: MatcherSection,
     pub gcp: GcpSection,
+    pub gcp_grid: crate::gcp::GcpConfig,
+    pub gcp_filter: crate::gcp::TimelapseConfig,
     pub georef: GeorefSection,
 }
 
@@ -133,39 +137,24 @@ pub struct PathsSection {
     pub dem: Option<PathBuf>,
 }
 
-/// Refinement of the pointing beyond the grid (least squares on matches).
+/// How the timelapse orientation is found.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct RefineSection {
-    /// Refine yaw/pitch/roll by least squares on the matched rays.
-    pub enabled: bool,
-    pub fit_roll: bool,
-    /// Fit a focal-length scale (EXIF focal lengths are rounded).
-    pub fit_focal: bool,
-    /// Fit radial distortion k1 (wide lenses).
-    pub fit_k1: bool,
-    /// Re-render and re-match rounds.
-    pub rounds: usize,
-    /// Long side of the refinement renders, px.
-    pub render_long_side: u32,
-    /// Reprojection error above which a match is an outlier, photo px.
-    pub outlier_px: f64,
-    /// Fixed pointing (degrees) instead of the search, when all three are given.
+pub struct OrientationSection {
+    /// Refine the search's pointing by least squares on matched rays
+    /// (`[refine]`): yaw, pitch, roll, focal scale, k1 beyond the grid.
+    pub refine: bool,
+    /// A fixed pointing (degrees) instead of the search, when all three are
+    /// given (the refinement still runs from it when `refine`).
     pub yaw_deg: Option<f64>,
     pub pitch_deg: Option<f64>,
     pub roll_deg: Option<f64>,
 }
 
-impl Default for RefineSection {
+impl Default for OrientationSection {
     fn default() -> Self {
-        RefineSection {
-            enabled: true,
-            fit_roll: true,
-            fit_focal: true,
-            fit_k1: false,
-            rounds: 3,
-            render_long_side: 1024,
-            outlier_px: 6.0,
+        OrientationSection {
+            refine: true,
             yaw_deg: None,
             pitch_deg: None,
             roll_deg: None,
@@ -209,47 +198,55 @@ pub enum GcpMode {
     Grid,
 }
 
-/// GCP generation and filtering.
+/// GCP generation: the mode, and the dense camera GCPs of `camera` mode
+/// (`[gcp_grid]` and `[gcp_filter]` configure the paper's `grid` mode).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GcpSection {
     pub mode: GcpMode,
-    /// Grid mode: columns × rows of the photo grid.
-    pub grid_cols: u32,
-    pub grid_rows: u32,
-    /// Grid mode: degree of the photo → render polynomial.
-    pub poly_degree: u32,
-    /// Camera mode: number of dense GCPs aimed for.
-    pub dense_target: usize,
-    /// Largest viewing angle from the vertical of a GCP, degrees.
+    /// Camera mode: regular samples over the frame (far-field cells are
+    /// refined, and the frame border and the usable edge are added: about
+    /// 1.7× this many GCPs).
+    pub dense_grid_points: usize,
+    /// Largest viewing angle from the vertical of a GCP (and of the
+    /// geolocation arrays), degrees.
     pub max_view_angle_deg: f64,
-    /// Temporal filter: polynomial degree in time, sigma rule, on/off.
-    pub temporal: bool,
-    pub temporal_degree: u32,
-    pub temporal_sigma: f64,
-    /// Spatial filter: a GCP needs `spatial_min_neighbours` others within
-    /// `spatial_radius_km` (0 = off).
-    pub spatial_radius_km: f64,
-    pub spatial_min_neighbours: usize,
-    /// Reject GCPs that fold the triangulation (image vs ground orientation).
-    pub fold_filter: bool,
+    /// A dense GCP is enabled when at least `min_support_matches` matches
+    /// lie within `support_radius_frac` × the image diagonal and their
+    /// median fit residual is at most `max_local_residual_px`.
+    pub support_radius_frac: f64,
+    pub min_support_matches: usize,
+    pub max_local_residual_px: f64,
+    /// Cells seen more obliquely than this get extra samples, degrees.
+    pub far_field_refine_above_deg: f64,
 }
 
 impl Default for GcpSection {
     fn default() -> Self {
+        let d = crate::georef::dense::DenseOptions::default();
         GcpSection {
             mode: GcpMode::Camera,
-            grid_cols: 40,
-            grid_rows: 27,
-            poly_degree: 2,
-            dense_target: 1500,
-            max_view_angle_deg: 75.0,
-            temporal: true,
-            temporal_degree: 2,
-            temporal_sigma: 3.0,
-            spatial_radius_km: 0.0,
-            spatial_min_neighbours: 1,
-            fold_filter: true,
+            dense_grid_points: d.grid_points,
+            max_view_angle_deg: d.max_view_angle_rad.to_degrees().round(),
+            support_radius_frac: d.support_radius_frac,
+            min_support_matches: d.min_support_matches,
+            max_local_residual_px: d.max_local_residual_px,
+            far_field_refine_above_deg: d.far_field_refine_above_rad.to_degrees().round(),
+        }
+    }
+}
+
+impl GcpSection {
+    /// The dense sampler's options (radians inside).
+    pub fn dense_options(&self) -> crate::georef::dense::DenseOptions {
+        crate::georef::dense::DenseOptions {
+            grid_points: self.dense_grid_points,
+            max_view_angle_rad: self.max_view_angle_deg.to_radians(),
+            support_radius_frac: self.support_radius_frac,
+            min_support_matches: self.min_support_matches,
+            max_local_residual_px: self.max_local_residual_px,
+            edge_points: true,
+            far_field_refine_above_rad: self.far_field_refine_above_deg.to_radians(),
         }
     }
 }
@@ -360,14 +357,20 @@ impl ExperimentConfig {
                 format!("{} must be ≥ 0", self.georef.lambda),
             );
         }
-        if !(1..=3).contains(&self.gcp.poly_degree) {
+        if !(1..=3).contains(&self.gcp_grid.model.degree) {
             return bad(
-                "gcp.poly_degree",
-                format!("{} is outside 1..=3", self.gcp.poly_degree),
+                "gcp_grid.model.degree",
+                format!("{} is outside 1..=3", self.gcp_grid.model.degree),
             );
         }
-        if self.gcp.grid_cols < 2 || self.gcp.grid_rows < 2 {
-            return bad("gcp.grid_cols", "the grid needs at least 2×2 points".into());
+        if self.gcp.dense_grid_points < 16 {
+            return bad(
+                "gcp.dense_grid_points",
+                format!("{} is below 16", self.gcp.dense_grid_points),
+            );
+        }
+        if self.georef.geoloc_step_px == 0 {
+            return bad("georef.geoloc_step_px", "must be ≥ 1".into());
         }
         if !(self.gcp.max_view_angle_deg > 0.0 && self.gcp.max_view_angle_deg < 90.0) {
             return bad(
@@ -375,18 +378,18 @@ impl ExperimentConfig {
                 format!("{} is outside (0, 90)", self.gcp.max_view_angle_deg),
             );
         }
-        if self.refine.rounds == 0 && self.refine.enabled {
-            return bad("refine.rounds", "must be ≥ 1 when refine is enabled".into());
+        if self.refine.max_rounds == 0 {
+            return bad("refine.max_rounds", "must be ≥ 1".into());
         }
         let fixed = [
-            self.refine.yaw_deg,
-            self.refine.pitch_deg,
-            self.refine.roll_deg,
+            self.orientation.yaw_deg,
+            self.orientation.pitch_deg,
+            self.orientation.roll_deg,
         ];
         let n_fixed = fixed.iter().filter(|v| v.is_some()).count();
         if n_fixed != 0 && n_fixed != 3 {
             return bad(
-                "refine.yaw_deg",
+                "orientation.yaw_deg",
                 "a fixed pointing needs all of yaw_deg, pitch_deg and roll_deg".into(),
             );
         }
@@ -405,9 +408,9 @@ impl ExperimentConfig {
     /// The fixed pointing of `[refine]`, when one is given.
     pub fn fixed_pointing(&self, mode: OrientationMode) -> Option<crate::camera::Pointing> {
         match (
-            self.refine.yaw_deg,
-            self.refine.pitch_deg,
-            self.refine.roll_deg,
+            self.orientation.yaw_deg,
+            self.orientation.pitch_deg,
+            self.orientation.roll_deg,
         ) {
             (Some(y), Some(p), Some(r)) => {
                 Some(crate::camera::Pointing::from_degrees(y, p, r, mode))
@@ -475,8 +478,8 @@ mod tests {
             ("[orbit]\nearth = \"flat\"\n", "orbit.earth"),
             ("[georef]\nresampling = \"cubic\"\n", "georef.resampling"),
             ("[camera]\nsensor_mm = [36.0, -1.0]\n", "camera.sensor_mm"),
-            ("[refine]\nyaw_deg = 3.0\n", "refine.yaw_deg"),
-            ("[gcp]\npoly_degree = 7\n", "gcp.poly_degree"),
+            ("[orientation]\nyaw_deg = 3.0\n", "orientation.yaw_deg"),
+            ("[gcp_grid.model]\ndegree = 7\n", "gcp_grid.model.degree"),
         ] {
             let e = parse(text).unwrap_err().to_string();
             assert!(e.contains(key), "{text}: {e}");
@@ -491,6 +494,7 @@ mod tests {
         c.experiment.last = 364490;
         c.camera.sensor_mm = Some([35.9, 23.9]);
         c.gcp.mode = GcpMode::Grid;
+        c.gcp_grid.grid.n_cols = 20;
         let text = c.to_toml().unwrap();
         assert_eq!(parse(&text).unwrap(), c);
     }

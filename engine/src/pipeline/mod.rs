@@ -10,6 +10,7 @@
 pub mod config;
 pub mod context;
 pub mod layout;
+pub mod matching;
 pub mod stages;
 
 pub use config::ExperimentConfig;

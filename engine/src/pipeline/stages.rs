@@ -246,6 +246,7 @@ fn orientation_hash(ctx: &Context, photo_bytes: &[u8], g: &FrameGeometry) -> Str
     h.update(serde_json::to_vec(&ctx.earth).unwrap_or_default());
     h.update(ctx.texture_id().as_bytes());
     h.update(serde_json::to_vec(&cfg.search).unwrap_or_default());
+    h.update(serde_json::to_vec(&cfg.orientation).unwrap_or_default());
     h.update(serde_json::to_vec(&cfg.refine).unwrap_or_default());
     h.update(serde_json::to_vec(&cfg.matcher).unwrap_or_default());
     h.update(ctx.models_dir().to_string_lossy().as_bytes());
@@ -331,6 +332,29 @@ pub fn orient(ctx: &Context, frames: &[Frame], force: bool) -> Result<(Orientati
         o.matches = r.best.matches;
         o.evaluations = r.evaluations;
         o.method = "search".into();
+    }
+    if cfg.orientation.refine {
+        let start = crate::camera::fit::CameraModel {
+            pointing: o.pointing(),
+            focal_scale: o.focal_scale,
+            k1: o.k1,
+        };
+        match crate::orientation::refine::refine_pointing(&scene, &photo, &start, &matcher, &cfg.refine) {
+            Ok(r) => {
+                let p = r.model.pointing;
+                o.yaw_deg = p.yaw_rad.to_degrees();
+                o.pitch_deg = p.pitch_rad.to_degrees();
+                o.roll_deg = p.roll_rad.to_degrees();
+                o.focal_scale = r.model.focal_scale;
+                o.k1 = r.model.k1;
+                o.rms_px = r.fit.rms_px;
+                o.matches = r.fit.inlier_count;
+                o.method = format!("{}+refine", o.method);
+            }
+            Err(e) => {
+                o.method = format!("{} (refinement failed: {e})", o.method);
+            }
+        }
     }
     o.save(&path)?;
     Ok((o, false))
