@@ -14,6 +14,7 @@
 //! oblique view), as in the paper's Blender images.
 
 pub mod exif;
+pub mod fit;
 pub mod pose;
 pub mod sensor;
 
