@@ -334,7 +334,9 @@ impl Problem<'_> {
                 if !(p.is_finite() && v.is_finite()) || p.length() < 1.0 {
                     return Err(Error::param(
                         "station state",
-                        format!("frame {f} at clock offset {dt} s: position {p} m, velocity {v} m/s"),
+                        format!(
+                            "frame {f} at clock offset {dt} s: position {p} m, velocity {v} m/s"
+                        ),
                     ));
                 }
                 Ok((p, v))
@@ -576,7 +578,10 @@ fn check_options(opts: &FitOptions) -> Result<()> {
 
 fn check_start(start: &CameraModel) -> Result<()> {
     let p = &start.pointing;
-    if ![p.yaw_rad, p.pitch_rad, p.roll_rad].iter().all(|v| v.is_finite()) {
+    if ![p.yaw_rad, p.pitch_rad, p.roll_rad]
+        .iter()
+        .all(|v| v.is_finite())
+    {
         return Err(Error::param(
             "start pointing",
             format!(
@@ -637,7 +642,9 @@ pub fn fit_camera(
     let mut obs = Vec::new();
     for (f, frame) in frames.iter().enumerate() {
         for (i, o) in frame.iter().enumerate() {
-            if !(o.photo_px.0.is_finite() && o.photo_px.1.is_finite() && o.ground_ecef_m.is_finite())
+            if !(o.photo_px.0.is_finite()
+                && o.photo_px.1.is_finite()
+                && o.ground_ecef_m.is_finite())
             {
                 return Err(Error::param(
                     "observation",
@@ -671,7 +678,11 @@ pub fn fit_camera(
             "{} observations cannot determine {} parameters ({})",
             obs.len(),
             active.len(),
-            active.iter().map(|p| p.name()).collect::<Vec<_>>().join(", ")
+            active
+                .iter()
+                .map(|p| p.name())
+                .collect::<Vec<_>>()
+                .join(", ")
         )));
     }
     let prob = Problem {
@@ -769,15 +780,11 @@ pub fn fit_camera(
     let sum2: f64 = inlier_lengths.iter().map(|s| s * s).sum();
     let dof = (2 * k).saturating_sub(p).max(1);
     let sigma0_2 = sum2 / dof as f64;
-    let cov = a
-        .clone()
-        .try_inverse()
-        .ok_or_else(|| {
-            Error::no_data(format!(
-                "degenerate geometry: the normal matrix of the {k} inliers cannot be inverted"
-            ))
-        })?
-        * sigma0_2;
+    let cov = a.clone().try_inverse().ok_or_else(|| {
+        Error::no_data(format!(
+            "degenerate geometry: the normal matrix of the {k} inliers cannot be inverted"
+        ))
+    })? * sigma0_2;
     let sigma_of = |par: FitParameter| -> Option<f64> {
         prob.active
             .iter()

@@ -5,5 +5,6 @@
 //!   the Gaussian window, native and multi-threaded, numerically matching
 //!   scikit-image's `structural_similarity(gaussian_weights=True, sigma=1.5,
 //!   use_sample_covariance=False)`.
+pub mod refine;
 pub mod search;
 pub mod ssim;

@@ -81,7 +81,6 @@ fn station() -> (DVec3, DVec3) {
     )
 }
 
-
 #[test]
 fn recovers_pose_focal_and_k1_with_outliers() {
     let earth = EarthModel::Wgs84;
@@ -271,6 +270,7 @@ fn bad_input_is_a_clear_error() {
     let opts = FitOptions::default();
     let cam = model.camera(&nominal, &earth, pos, vel);
     let (obs, _) = observe(&cam, &earth, 50, 0.5, 0.0, 3);
+    let one = vec![obs.clone()];
     let msg = |r: Result<FitReport>| r.err().map(|e| e.to_string()).unwrap_or_default();
 
     // No observations at all.
@@ -278,16 +278,29 @@ fn bad_input_is_a_clear_error() {
     assert!(matches!(e, Err(Error::NoData { .. })));
     assert!(msg(e).contains("no observations"));
     // Fewer observations than parameters (yaw, pitch, roll, focal = 4).
-    let e = fit_camera(&nominal, &earth, &state, &[obs[..3].to_vec()], &model, &opts);
+    let e = fit_camera(
+        &nominal,
+        &earth,
+        &state,
+        &[obs[..3].to_vec()],
+        &model,
+        &opts,
+    );
     assert!(matches!(e, Err(Error::NoData { .. })));
     assert!(msg(e).contains("3 observations cannot determine 4"));
     // Degenerate: the same point twenty times determines two of four parameters.
     let same = vec![obs[0]; 20];
     let e = fit_camera(&nominal, &earth, &state, &[same], &model, &opts);
     let m = msg(e);
-    assert!(m.contains("degenerate geometry") && m.contains("do not determine"), "{m}");
+    assert!(
+        m.contains("degenerate geometry") && m.contains("do not determine"),
+        "{m}"
+    );
     // Degenerate: k1 with all points on the optical axis' pixel is not determined.
-    let centre = (0.5 * nominal.width_px as f64, 0.5 * nominal.height_px as f64);
+    let centre = (
+        0.5 * nominal.width_px as f64,
+        0.5 * nominal.height_px as f64,
+    );
     let g = intersect(&earth, pos, cam.ray_dir_ecef(centre.0, centre.1)).unwrap();
     let on_axis: Vec<Observation> = (0..10)
         .map(|_| Observation {
@@ -299,7 +312,14 @@ fn bad_input_is_a_clear_error() {
         fit_k1: true,
         ..opts
     };
-    let m = msg(fit_camera(&nominal, &earth, &state, &[on_axis], &model, &with_k1));
+    let m = msg(fit_camera(
+        &nominal,
+        &earth,
+        &state,
+        &[on_axis],
+        &model,
+        &with_k1,
+    ));
     assert!(m.contains("k1"), "{m}");
     // Non-finite observation and start.
     let mut nan = obs.clone();
@@ -309,13 +329,13 @@ fn bad_input_is_a_clear_error() {
     assert!(msg(e).contains("observation 7"));
     let mut bad_start = model;
     bad_start.pointing.pitch_rad = f64::INFINITY;
-    let e = fit_camera(&nominal, &earth, &state, &[obs.clone()], &bad_start, &opts);
+    let e = fit_camera(&nominal, &earth, &state, &one, &bad_start, &opts);
     assert!(matches!(e, Err(Error::Parameter { .. })));
     let e = fit_camera(
         &nominal,
         &earth,
         &state,
-        &[obs.clone()],
+        &one,
         &CameraModel {
             focal_scale: 0.0,
             ..model
@@ -328,7 +348,7 @@ fn bad_input_is_a_clear_error() {
         &nominal,
         &earth,
         &state,
-        &[obs.clone()],
+        &one,
         &model,
         &FitOptions {
             outlier_px: f64::NAN,
@@ -341,16 +361,18 @@ fn bad_input_is_a_clear_error() {
         pointing: Pointing::from_degrees(10.0, 180.0, 0.0, OrientationMode::North),
         ..model
     };
-    let m = msg(fit_camera(&nominal, &earth, &state, &[obs.clone()], &away, &opts));
+    let m = msg(fit_camera(&nominal, &earth, &state, &one, &away, &opts));
     assert!(m.contains("in front of the start camera"), "{m}");
     // The caller's state error comes through; a non-finite state is refused.
     let failing = |_: usize, _: f64| -> Result<(DVec3, DVec3)> {
         Err(Error::no_data("no element set near frame 0"))
     };
-    let m = msg(fit_camera(&nominal, &earth, &failing, &[obs.clone()], &model, &opts));
+    let m = msg(fit_camera(&nominal, &earth, &failing, &one, &model, &opts));
     assert!(m.contains("no element set"), "{m}");
     let nan_state = |_: usize, _: f64| Ok((DVec3::NAN, vel));
-    let m = msg(fit_camera(&nominal, &earth, &nan_state, &[obs.clone()], &model, &opts));
+    let m = msg(fit_camera(
+        &nominal, &earth, &nan_state, &one, &model, &opts,
+    ));
     assert!(m.contains("station state"), "{m}");
     // All observations far off (wrong ground points): no inliers, an error not a panic.
     let scrambled: Vec<Observation> = obs

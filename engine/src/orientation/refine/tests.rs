@@ -1,0 +1,374 @@
+//! The acceptance tests of issue 4 item 2: known pointings recovered from
+//! degraded renders through search + refinement, and the lens terms.
+
+use std::sync::OnceLock;
+use std::time::Instant;
+
+use chrono::{DateTime, TimeZone, Utc};
+use glam::DVec3;
+
+use super::*;
+use crate::camera::{Intrinsics, OrientationMode, Pointing};
+use crate::earth::{EarthModel, Geodetic, haversine_m};
+use crate::matcher::MatcherConfig;
+use crate::orbit::{Ephemeris, default_max_gap};
+use crate::orientation::search::{AngleRange, SearchConfig, prepare_photo, search};
+use crate::testing::splitmix64;
+use crate::texture::Texture;
+
+fn texture() -> &'static Texture {
+    static T: OnceLock<Texture> = OnceLock::new();
+    T.get_or_init(|| {
+        Texture::load(&crate::testing::repo_data(
+            "textures/BlackMarble_VIIRS_4096x2048.jpg",
+        ))
+        .unwrap()
+    })
+}
+
+/// The matcher at the working size itself (no resizing inside).
+fn matcher() -> &'static Matcher {
+    static M: OnceLock<Matcher> = OnceLock::new();
+    M.get_or_init(|| {
+        Matcher::new(MatcherConfig {
+            long_side: 0,
+            ..MatcherConfig::default()
+        })
+        .unwrap()
+    })
+}
+
+/// The time in `[from, from + 1 day)` (10 s steps) when the real ISS
+/// sub-point is closest to (`lat_deg`, `lon_deg`), with the state then.
+fn pass_over(lat_deg: f64, lon_deg: f64, from: DateTime<Utc>) -> (DateTime<Utc>, DVec3, DVec3) {
+    let eph = Ephemeris::from_paths(&[crate::testing::repo_data(
+        "tle/iss_25544_2017-01-21_2017-02-02_spacetrack.txt",
+    )])
+    .unwrap();
+    let earth = EarthModel::Wgs84;
+    let mut best = (f64::INFINITY, from);
+    for i in 0..8640 {
+        let t = from + chrono::Duration::seconds(10 * i);
+        let s = eph.state_at(t, default_max_gap()).unwrap();
+        let g = s.subpoint(&earth);
+        let d = haversine_m(
+            g.lat_rad,
+            g.lon_rad,
+            lat_deg.to_radians(),
+            lon_deg.to_radians(),
+        );
+        if d < best.0 {
+            best = (d, t);
+        }
+    }
+    let s = eph.state_at(best.1, default_max_gap()).unwrap();
+    let g = s.subpoint(&earth);
+    eprintln!(
+        "ISS over {:.2}°N {:.2}°E at {} ({:.0} km from the target), {:.0} km high",
+        g.lat_deg(),
+        g.lon_deg(),
+        best.1,
+        best.0 / 1e3,
+        g.height_m / 1e3
+    );
+    // Over the region asked for (the passes of one day are ≤ ~1,200 km apart).
+    assert!(best.0 < 1.2e6, "closest pass {} km away", best.0 / 1e3);
+    (best.1, s.pos_ecef_m, s.vel_ecef_m_s)
+}
+
+fn uniform(state: &mut u64) -> f64 {
+    (splitmix64(state) >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// A "photo" from a render: gamma 0.8, Gaussian blur σ = 1.2 px, a warm
+/// tint (sodium lamps), uniform noise ±6 levels, JPEG quality 70.
+fn degrade(render_gray: &image::GrayImage, seed: u64) -> RgbImage {
+    let (w, h) = render_gray.dimensions();
+    let gamma = image::GrayImage::from_fn(w, h, |x, y| {
+        let v = render_gray.get_pixel(x, y).0[0] as f64 / 255.0;
+        image::Luma([(v.powf(0.8) * 255.0).round() as u8])
+    });
+    let blurred = image::imageops::blur(&gamma, 1.2);
+    let mut s = seed;
+    let rgb = RgbImage::from_fn(w, h, |x, y| {
+        let v = blurred.get_pixel(x, y).0[0] as f64;
+        let mut px = [v, 0.85 * v, 0.6 * v];
+        for c in &mut px {
+            *c = (*c + (uniform(&mut s) - 0.5) * 12.0).clamp(0.0, 255.0);
+        }
+        image::Rgb([px[0] as u8, px[1] as u8, px[2] as u8])
+    });
+    let mut jpg = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpg, 70)
+        .encode_image(&rgb)
+        .unwrap();
+    image::load_from_memory(&jpg).unwrap().to_rgb8()
+}
+
+fn render_photo(scene: &Scene<'_>, truth: &CameraModel, w: u32, h: u32) -> RgbImage {
+    let k = scene.intrinsics.resized(w, h);
+    let cam = truth.camera(
+        &k,
+        &scene.earth,
+        scene.position_ecef_m,
+        scene.velocity_ecef_m_s,
+    );
+    let r = render(
+        &cam,
+        &scene.earth,
+        scene.texture,
+        None,
+        &RenderOptions::default(),
+    )
+    .unwrap();
+    degrade(&r.to_gray8(), 0x5eed)
+}
+
+fn errors_deg(a: &CameraModel, b: &CameraModel) -> [f64; 3] {
+    [
+        (a.pointing.yaw_rad - b.pointing.yaw_rad).to_degrees(),
+        (a.pointing.pitch_rad - b.pointing.pitch_rad).to_degrees(),
+        (a.pointing.roll_rad - b.pointing.roll_rad).to_degrees(),
+    ]
+}
+
+fn print_rounds(rep: &RefineReport) {
+    for (i, r) in rep.rounds.iter().enumerate() {
+        let p = &r.model.pointing;
+        eprintln!(
+            "round {}: {} matches ({} RANSAC), {} observations, {} fit inliers, rms {:.2} px \
+             (median {:.2}, p95 {:.2}); yaw {:.4}° pitch {:.4}° roll {:.4}° focal×{:.5} k1 {:.4}; \
+             change {:.4}°",
+            i + 1,
+            r.matches,
+            r.matcher_inliers,
+            r.observations,
+            r.inliers,
+            r.rms_px,
+            r.median_px,
+            r.p95_px,
+            p.yaw_rad.to_degrees(),
+            p.pitch_rad.to_degrees(),
+            p.roll_rad.to_degrees(),
+            r.model.focal_scale,
+            r.model.k1,
+            r.change_deg
+        );
+    }
+}
+
+/// Issue 4 item 2: a degraded render of a known pointing (Alps / Po valley
+/// at night, 28 mm, yaw, pitch and roll off any grid) is recovered within
+/// 0.1° in yaw, pitch and roll from a start 10° away in yaw and pitch and
+/// 4.6° in roll, by the SSIM search followed by the refinement.
+#[test]
+fn search_then_refine_recovers_a_degraded_render_within_a_tenth_of_a_degree() {
+    let t0 = Instant::now();
+    let (_, pos, vel) = pass_over(
+        45.6,
+        9.0,
+        Utc.with_ymd_and_hms(2017, 1, 27, 0, 0, 0).unwrap(),
+    );
+    let scene = Scene {
+        intrinsics: Intrinsics {
+            width_px: 1536,
+            height_px: 1024,
+            focal_m: 0.028,
+            sensor_width_m: 0.036,
+            sensor_height_m: 0.024,
+            k1: 0.0,
+        },
+        earth: EarthModel::Wgs84,
+        position_ecef_m: pos,
+        velocity_ecef_m_s: vel,
+        texture: texture(),
+    };
+    let truth = CameraModel {
+        pointing: Pointing::from_degrees(17.37, 41.73, 4.61, OrientationMode::North),
+        focal_scale: 1.0,
+        k1: 0.0,
+    };
+    let photo = render_photo(&scene, &truth, 1536, 1024);
+    let start = Pointing::from_degrees(7.37, 31.73, 0.0, OrientationMode::North);
+
+    // Coarse-to-fine SSIM search over a window around the start.
+    let cfg = SearchConfig {
+        mode: OrientationMode::North,
+        yaw: AngleRange {
+            min_deg: 7.37 - 12.0,
+            max_deg: 7.37 + 12.0,
+            step_deg: 4.0,
+        },
+        pitch: AngleRange {
+            min_deg: 31.73 - 12.0,
+            max_deg: 31.73 + 12.0,
+            step_deg: 4.0,
+        },
+        roll: AngleRange {
+            min_deg: -6.0,
+            max_deg: 6.0,
+            step_deg: 3.0,
+        },
+        fine_half_window_deg: [3.0, 3.0, 3.0],
+        fine_step_deg: [1.0, 1.0, 1.0],
+        alpha: 0.0,
+        render_long_side: 256,
+    };
+    let (ws, hs) = search_size(1536, 1024, cfg.render_long_side);
+    let gray = image::DynamicImage::ImageRgb8(photo.clone()).to_luma8();
+    let searched = search(&scene, &prepare_photo(&gray, ws, hs), &cfg, None).unwrap();
+    let t_search = t0.elapsed().as_secs_f64();
+    let from_search = CameraModel {
+        pointing: searched.pointing(),
+        ..CameraModel::nominal(start, &scene.intrinsics)
+    };
+    let e_search = errors_deg(&from_search, &truth);
+    eprintln!(
+        "search: {} renders in {t_search:.1} s, best {:?}, errors {e_search:.3?}°",
+        searched.evaluations, searched.best
+    );
+
+    let opts = RefineOptions {
+        render_long_side: 768,
+        ..RefineOptions::default()
+    };
+    let t1 = Instant::now();
+    let rep = refine_pointing(&scene, &photo, &from_search, matcher(), &opts).unwrap();
+    print_rounds(&rep);
+    let e = errors_deg(&rep.model, &truth);
+    eprintln!(
+        "refined errors yaw {:.4}° pitch {:.4}° roll {:.4}°, focal×{:.5}, σ {:?}; \
+         refine {:.1} s, total {:.1} s",
+        e[0],
+        e[1],
+        e[2],
+        rep.model.focal_scale,
+        rep.fit.sigmas,
+        t1.elapsed().as_secs_f64(),
+        t0.elapsed().as_secs_f64()
+    );
+    for (name, v) in ["yaw", "pitch", "roll"].iter().zip(e) {
+        assert!(v.abs() < 0.1, "{name} error {v}°");
+    }
+    assert!((rep.model.focal_scale - 1.0).abs() < 2e-3);
+    assert!(rep.rounds.len() >= 2, "at least one re-render");
+    assert!(rep.fit.inlier_count >= 50);
+}
+
+/// A "photo" taken with k1 = −0.02 and a focal length 1.5 % longer than the
+/// nominal 24 mm (US east coast at night): the refinement recovers both, and
+/// the pointing, from a start 0.5° off with the nominal lens.
+#[test]
+fn refine_recovers_focal_scale_and_k1() {
+    let t0 = Instant::now();
+    let (_, pos, vel) = pass_over(
+        39.0,
+        -76.9,
+        Utc.with_ymd_and_hms(2017, 1, 27, 0, 0, 0).unwrap(),
+    );
+    let scene = Scene {
+        intrinsics: Intrinsics {
+            width_px: 1536,
+            height_px: 1024,
+            focal_m: 0.024,
+            sensor_width_m: 0.036,
+            sensor_height_m: 0.024,
+            k1: 0.0,
+        },
+        earth: EarthModel::Wgs84,
+        position_ecef_m: pos,
+        velocity_ecef_m_s: vel,
+        texture: texture(),
+    };
+    let truth = CameraModel {
+        pointing: Pointing::from_degrees(-38.3, 37.9, 2.7, OrientationMode::North),
+        focal_scale: 1.015,
+        k1: -0.02,
+    };
+    let photo = render_photo(&scene, &truth, 1536, 1024);
+    let start = CameraModel {
+        pointing: Pointing::from_degrees(-37.8, 37.5, 2.3, OrientationMode::North),
+        focal_scale: 1.0,
+        k1: 0.0,
+    };
+    let opts = RefineOptions {
+        render_long_side: 768,
+        fit_k1: true,
+        ..RefineOptions::default()
+    };
+    let rep = refine_pointing(&scene, &photo, &start, matcher(), &opts).unwrap();
+    print_rounds(&rep);
+    let e = errors_deg(&rep.model, &truth);
+    eprintln!(
+        "errors yaw {:.4}° pitch {:.4}° roll {:.4}°, focal scale {:.5} (true 1.015), \
+         k1 {:.4} (true −0.02), σ {:?}; {:.1} s",
+        e[0],
+        e[1],
+        e[2],
+        rep.model.focal_scale,
+        rep.model.k1,
+        rep.fit.sigmas,
+        t0.elapsed().as_secs_f64()
+    );
+    assert!((rep.model.focal_scale - 1.015).abs() < 2e-3);
+    assert!((rep.model.k1 + 0.02).abs() < 0.005);
+    for (name, v) in ["yaw", "pitch", "roll"].iter().zip(e) {
+        assert!(v.abs() < 0.1, "{name} error {v}°");
+    }
+}
+
+#[test]
+fn too_few_matches_is_a_clear_error() {
+    // The photo is black: no keypoints, no matches.
+    let g = Geodetic::from_degrees(40.0, -75.0, 415_000.0);
+    let scene = Scene {
+        intrinsics: Intrinsics {
+            width_px: 384,
+            height_px: 256,
+            focal_m: 0.028,
+            sensor_width_m: 0.036,
+            sensor_height_m: 0.024,
+            k1: 0.0,
+        },
+        earth: EarthModel::Wgs84,
+        position_ecef_m: EarthModel::Wgs84.to_ecef(g),
+        velocity_ecef_m_s: DVec3::new(0.0, 0.0, 7660.0),
+        texture: texture(),
+    };
+    let photo = RgbImage::new(384, 256);
+    let start = CameraModel {
+        pointing: Pointing::from_degrees(10.0, 40.0, 0.0, OrientationMode::North),
+        focal_scale: 1.0,
+        k1: 0.0,
+    };
+    let e = refine_pointing(
+        &scene,
+        &photo,
+        &start,
+        matcher(),
+        &RefineOptions {
+            render_long_side: 384,
+            ..RefineOptions::default()
+        },
+    )
+    .unwrap_err();
+    let m = e.to_string();
+    assert!(matches!(e, Error::NoData { .. }), "{m}");
+    assert!(
+        m.contains("only 0 usable matches") && m.contains("at least 12"),
+        "{m}"
+    );
+    // Bad options are refused before any work.
+    let e = refine_pointing(
+        &scene,
+        &photo,
+        &start,
+        matcher(),
+        &RefineOptions {
+            max_rounds: 0,
+            ..RefineOptions::default()
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("max_rounds"));
+}
