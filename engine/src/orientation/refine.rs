@@ -17,10 +17,12 @@
 
 use image::RgbImage;
 
+use crate::camera::Camera;
 use crate::camera::fit::{CameraModel, FitOptions, FitReport, Observation, RobustLoss, fit_camera};
-use crate::matcher::Matcher;
+use crate::earth::EarthModel;
+use crate::matcher::{Match, Matcher};
 use crate::orientation::search::{Scene, search_size};
-use crate::raycast::intersect;
+use crate::raycast::{Terrain, intersect};
 use crate::render::{RenderOptions, render};
 use crate::{Error, Result};
 
@@ -130,8 +132,40 @@ fn check(opts: &RefineOptions) -> Result<()> {
     Ok(())
 }
 
+/// Observations for [`fit_camera`] from photo ↔ render matches: each match's
+/// render pixel is ray-cast to the ground with the camera that made the
+/// render (`terrain` when the render used it), and its photo pixel is scaled
+/// by `photo_scale` (full-size px per matched-image px, x and y). Matches
+/// whose ray misses the Earth (sky, beyond the limb) are skipped; with
+/// `inliers_only` so are those the matcher did not flag as inliers.
+pub fn ground_observations(
+    render_camera: &Camera,
+    earth: &EarthModel,
+    terrain: Option<&Terrain>,
+    matches: &[Match],
+    photo_scale: (f64, f64),
+    inliers_only: bool,
+) -> Vec<Observation> {
+    matches
+        .iter()
+        .filter(|m| m.inlier || !inliers_only)
+        .filter_map(|m| {
+            let d = render_camera.ray_dir_ecef(m.render_xy.0, m.render_xy.1);
+            let o = render_camera.position_ecef_m;
+            let g = match terrain {
+                Some(t) => t.first_hit(o, d).map(|h| h.ecef_m),
+                None => intersect(earth, o, d),
+            }?;
+            Some(Observation {
+                photo_px: (m.photo_xy.0 * photo_scale.0, m.photo_xy.1 * photo_scale.1),
+                ground_ecef_m: g,
+            })
+        })
+        .collect()
+}
+
 /// The render of `scene` through `cam` as an RGB image (grey, sRGB).
-fn render_rgb(scene: &Scene<'_>, cam: &crate::camera::Camera) -> Result<RgbImage> {
+fn render_rgb(scene: &Scene<'_>, cam: &Camera) -> Result<RgbImage> {
     let r = render(
         cam,
         &scene.earth,
@@ -191,19 +225,14 @@ pub fn refine_pointing(
         let cam = model.camera(&k_work, &scene.earth, pos, vel);
         let rendered = render_rgb(scene, &cam)?;
         let set = matcher.match_images(&rendered, &photo_small)?;
-        let obs: Vec<Observation> = set
-            .matches
-            .iter()
-            .filter(|m| opts.use_all_matches || m.inlier)
-            .filter_map(|m| {
-                let d = cam.ray_dir_ecef(m.render_xy.0, m.render_xy.1);
-                let g = intersect(&scene.earth, cam.position_ecef_m, d)?;
-                Some(Observation {
-                    photo_px: (m.photo_xy.0 * sx, m.photo_xy.1 * sy),
-                    ground_ecef_m: g,
-                })
-            })
-            .collect();
+        let obs = ground_observations(
+            &cam,
+            &scene.earth,
+            None,
+            &set.matches,
+            (sx, sy),
+            !opts.use_all_matches,
+        );
         if obs.len() < opts.min_matches.max(1) {
             let p = &model.pointing;
             return Err(Error::no_data(format!(

@@ -372,3 +372,44 @@ fn too_few_matches_is_a_clear_error() {
     .unwrap_err();
     assert!(e.to_string().contains("max_rounds"));
 }
+
+#[test]
+fn ground_observations_scale_filter_and_skip_the_sky() {
+    let earth = EarthModel::Wgs84;
+    let g = Geodetic::from_degrees(40.0, -75.0, 415_000.0);
+    let k = Intrinsics {
+        width_px: 400,
+        height_px: 300,
+        focal_m: 0.024,
+        sensor_width_m: 0.036,
+        sensor_height_m: 0.024,
+        k1: 0.0,
+    };
+    // Pitch 60° with a 24 mm lens: the top rows see the sky.
+    let cam = CameraModel::nominal(
+        Pointing::from_degrees(0.0, 60.0, 0.0, OrientationMode::North),
+        &k,
+    )
+    .camera(&k, &earth, earth.to_ecef(g), DVec3::new(0.0, 0.0, 7660.0));
+    let m = |rx: f64, ry: f64, inlier: bool| crate::matcher::Match {
+        photo_xy: (rx + 1.0, ry - 2.0),
+        render_xy: (rx, ry),
+        score: 0.9,
+        inlier,
+    };
+    let matches = [
+        m(200.5, 250.5, true),
+        m(10.5, 0.5, true),
+        m(100.5, 200.5, false),
+    ];
+    let all = ground_observations(&cam, &earth, None, &matches, (4.0, 3.0), false);
+    assert_eq!(all.len(), 2, "the sky pixel is skipped");
+    assert_eq!(all[0].photo_px, (201.5 * 4.0, 248.5 * 3.0));
+    // The ground point is on the ellipsoid and projects back to the render pixel.
+    let h = earth.to_geodetic(all[0].ground_ecef_m).height_m;
+    assert!(h.abs() < 1e-3, "{h} m");
+    let (u, v) = cam.project_ecef(all[0].ground_ecef_m).unwrap();
+    assert!((u - 200.5).abs() < 1e-6 && (v - 250.5).abs() < 1e-6);
+    let inl = ground_observations(&cam, &earth, None, &matches, (1.0, 1.0), true);
+    assert_eq!(inl.len(), 1);
+}
