@@ -14,10 +14,12 @@
 pub mod camera;
 pub mod earth;
 pub mod error;
+pub mod gcp;
 pub mod io;
 pub mod matcher;
 pub mod orbit;
 pub mod orientation;
+pub mod pipeline;
 pub mod raycast;
 pub mod render;
 #[doc(hidden)]

@@ -1,0 +1,337 @@
+//! The stages of an experiment. Each reads the configuration and the files
+//! of the stages before it, writes its own files atomically, and returns a
+//! status per frame; a frame that fails is marked and the others go on.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::context::{Context, FrameGeometry};
+use super::layout::{Frame, FrameState, FrameStatus, StatusFile};
+use crate::camera::{Camera, Intrinsics, Pointing};
+use crate::orbit::track::{TrackPoint, write_track_csv};
+use crate::render::{RenderOptions, render};
+use crate::{Error, Result};
+
+/// The camera model of a timelapse (`orientation.json`): the pointing, a
+/// focal-length scale and radial distortion, with how they were found.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Orientation {
+    /// SHA-256 of everything that produced it (reused only when equal).
+    pub inputs_sha256: String,
+    /// The frame it was estimated on.
+    pub frame: String,
+    pub yaw_deg: f64,
+    pub pitch_deg: f64,
+    pub roll_deg: f64,
+    pub mode: crate::camera::OrientationMode,
+    /// Multiplies the nominal (EXIF) focal length.
+    pub focal_scale: f64,
+    pub k1: f64,
+    /// SSIM of the search's best candidate and its match count.
+    pub ssim: f64,
+    pub matches: usize,
+    /// Reprojection RMS of the least-squares refinement, photo px (0 when
+    /// the refinement did not run).
+    pub rms_px: f64,
+    /// Renders scored by the search.
+    pub evaluations: usize,
+    /// How it was obtained: "search", "search+refine", "fixed".
+    pub method: String,
+}
+
+impl Orientation {
+    pub fn pointing(&self) -> Pointing {
+        Pointing::from_degrees(self.yaw_deg, self.pitch_deg, self.roll_deg, self.mode)
+    }
+    /// The nominal intrinsics with this focal scale and k1.
+    pub fn intrinsics(&self, nominal: &Intrinsics) -> Intrinsics {
+        Intrinsics {
+            focal_m: nominal.focal_m * self.focal_scale,
+            k1: self.k1,
+            ..*nominal
+        }
+    }
+    pub fn load(path: &Path) -> Result<Orientation> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        serde_json::from_str(&text).map_err(|e| Error::decode(path, e.to_string()))
+    }
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|e| Error::param("orientation.json", e.to_string()))?;
+        crate::io::write_bytes_atomic(path, text.as_bytes())
+    }
+}
+
+/// The estimated camera-clock offset (`clock.json`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ClockOffset {
+    /// Added to every frame's time after the configured offsets, seconds.
+    pub offset_s: f64,
+    /// One-sigma uncertainty, seconds.
+    pub sigma_s: f64,
+    pub frames: usize,
+    pub observations: usize,
+}
+
+impl ClockOffset {
+    /// The file's offset, or 0 when there is no `clock.json`.
+    pub fn load_or_zero(path: &Path) -> Result<f64> {
+        match std::fs::read_to_string(path) {
+            Ok(t) => serde_json::from_str::<ClockOffset>(&t)
+                .map(|c| c.offset_s)
+                .map_err(|e| Error::decode(path, e.to_string())),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(0.0),
+            Err(e) => Err(Error::io(path, e)),
+        }
+    }
+}
+
+/// The photo camera of a frame under a timelapse orientation.
+pub fn frame_camera(ctx: &Context, g: &FrameGeometry, o: &Orientation) -> Camera {
+    Camera::place(
+        o.intrinsics(&g.intrinsics),
+        &ctx.earth,
+        g.position_ecef_m,
+        g.velocity_ecef_m_s,
+        &o.pointing(),
+    )
+}
+
+/// True when `out` exists and is newer than every one of `inputs`.
+pub fn up_to_date(out: &Path, inputs: &[&Path]) -> bool {
+    let Ok(t_out) = std::fs::metadata(out).and_then(|m| m.modified()) else {
+        return false;
+    };
+    inputs.iter().all(|i| {
+        std::fs::metadata(i)
+            .and_then(|m| m.modified())
+            .is_ok_and(|t| t <= t_out)
+    })
+}
+
+/// Record `status` for a frame (missing frames keep their `missing` state).
+pub fn record(status: &mut StatusFile, frame: &Frame, s: FrameStatus) {
+    status.frames.insert(frame.id.to_string(), s);
+}
+
+/// Mark every frame without a photo as missing.
+pub fn mark_missing(status: &mut StatusFile, frames: &[Frame]) {
+    for f in frames.iter().filter(|f| f.photo.is_none()) {
+        record(
+            status,
+            f,
+            FrameStatus {
+                state: FrameState::Missing,
+                stage: "discover".into(),
+                reason: Some(format!("no photo for frame {} in the raw folder", f.id)),
+                metrics: Default::default(),
+            },
+        );
+    }
+}
+
+/// Synthetic timelapse (paper §2.4): one render per frame at the frame's own
+/// time and the timelapse orientation (`sim/<id>_sim.png`, 8-bit sRGB grey,
+/// photo size), and the ISS ground track at the frame times (`track.csv`).
+/// Frames whose render is newer than their photo, `orientation.json` and
+/// `clock.json` are skipped unless `force`.
+pub fn simulate(
+    ctx: &Context,
+    frames: &[Frame],
+    status: &mut StatusFile,
+    force: bool,
+    mut progress: impl FnMut(&Frame, &FrameStatus),
+) -> Result<()> {
+    let exp = &ctx.exp;
+    let orient_path = exp.orientation_json();
+    let o = Orientation::load(&orient_path)?;
+    let clock = ClockOffset::load_or_zero(&exp.clock_json())?;
+    let texture = ctx.texture()?;
+    let mut track = Vec::new();
+    for f in frames.iter().filter(|f| f.photo.is_some()) {
+        if !status.usable(&f.id) && status.frames[&f.id.to_string()].stage == "discover" {
+            continue;
+        }
+        let out = exp.sim_png(&f.id);
+        let s = (|| -> Result<FrameStatus> {
+            let g = ctx.geometry(f, clock)?;
+            let sub = ctx.earth.to_geodetic(g.position_ecef_m);
+            track.push(TrackPoint {
+                time: g.time_utc,
+                lat_rad: sub.lat_rad,
+                lon_rad: sub.lon_rad,
+                alt_m: sub.height_m,
+                vel_ecef_m_s: g.velocity_ecef_m_s,
+            });
+            let clock_path = exp.clock_json();
+            let mut all: Vec<&Path> = vec![g.photo.as_path(), &orient_path, &exp.config_path];
+            if clock_path.exists() {
+                all.push(&clock_path);
+            }
+            if !force && up_to_date(&out, &all) {
+                return Ok(FrameStatus::ok("simulate").with("skipped", 1.0));
+            }
+            let cam = frame_camera(ctx, &g, &o);
+            let r = render(&cam, &ctx.earth, &texture, None, &RenderOptions::default())?;
+            if let Some(dir) = out.parent() {
+                std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+            }
+            r.write_png(&out, 8)?;
+            let hit = r.latlon.hit_fraction();
+            let mut st = FrameStatus::ok("simulate").with("earth_fraction", hit);
+            if hit < 0.05 {
+                st.state = FrameState::Rejected;
+                st.reason = Some(format!(
+                    "the render at the timelapse pointing sees {:.1}% Earth",
+                    100.0 * hit
+                ));
+            }
+            Ok(st)
+        })()
+        .unwrap_or_else(|e| FrameStatus::rejected("simulate", e.to_string()));
+        progress(f, &s);
+        record(status, f, s);
+    }
+    if !track.is_empty() {
+        write_track_csv(&exp.track_csv(), &track)?;
+    }
+    Ok(())
+}
+
+/// The matcher of an experiment (`[matcher]`, models from `[paths]`).
+pub fn matcher(ctx: &Context) -> Result<crate::matcher::Matcher> {
+    let m = &ctx.exp.config.matcher;
+    let dir = ctx.models_dir();
+    crate::matcher::Matcher::new(crate::matcher::MatcherConfig {
+        long_side: m.long_side,
+        max_keypoints: m.max_keypoints,
+        match_threshold: m.match_threshold,
+        ransac_px: m.ransac_px,
+        detector_path: Some(dir.join(crate::matcher::DETECTOR_FILE)),
+        matcher_path: Some(dir.join(crate::matcher::MATCHER_FILE)),
+        ..Default::default()
+    })
+}
+
+/// Grey [0, 1] image as RGB for the matcher.
+pub fn gray_to_rgb(g: &crate::orientation::ssim::GrayF32) -> image::RgbImage {
+    image::RgbImage::from_fn(g.width as u32, g.height as u32, |x, y| {
+        let v = (g.data[y as usize * g.width + x as usize].clamp(0.0, 1.0) * 255.0).round() as u8;
+        image::Rgb([v, v, v])
+    })
+}
+
+/// Decode a photo as RGB, naming the file on failure.
+pub fn load_photo(path: &Path) -> Result<image::RgbImage> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    crate::camera::verify_jpeg(&bytes, path)?;
+    image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)
+        .map(|i| i.to_rgb8())
+        .map_err(|e| Error::decode(path, e.to_string()))
+}
+
+/// SHA-256 over what the orientation depends on.
+fn orientation_hash(ctx: &Context, photo_bytes: &[u8], g: &FrameGeometry) -> String {
+    use sha2::{Digest, Sha256};
+    let cfg = &ctx.exp.config;
+    let mut h = Sha256::new();
+    h.update(photo_bytes);
+    for v in [g.position_ecef_m, g.velocity_ecef_m_s] {
+        for c in v.to_array() {
+            h.update(c.to_le_bytes());
+        }
+    }
+    h.update(serde_json::to_vec(&g.intrinsics).unwrap_or_default());
+    h.update(serde_json::to_vec(&ctx.earth).unwrap_or_default());
+    h.update(ctx.texture_id().as_bytes());
+    h.update(serde_json::to_vec(&cfg.search).unwrap_or_default());
+    h.update(serde_json::to_vec(&cfg.refine).unwrap_or_default());
+    h.update(serde_json::to_vec(&cfg.matcher).unwrap_or_default());
+    h.update(ctx.models_dir().to_string_lossy().as_bytes());
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Orientation of the timelapse (paper §2.3) on its first usable frame:
+/// the fixed pointing of `[refine]` if given, else the coarse-to-fine
+/// search (SSIM + α·matches), then the least-squares refinement on matched
+/// rays when `[refine] enabled`. Cached in `orientation.json` with the hash
+/// of its inputs; reused when the hash matches and `force` is false.
+pub fn orient(ctx: &Context, frames: &[Frame], force: bool) -> Result<(Orientation, bool)> {
+    let exp = &ctx.exp;
+    let cfg = &exp.config;
+    let frame = frames
+        .iter()
+        .find(|f| f.photo.is_some())
+        .ok_or_else(|| Error::no_data("the timelapse has no photo to orient on"))?;
+    let g = ctx.geometry(frame, 0.0)?;
+    let bytes = std::fs::read(&g.photo).map_err(|e| Error::io(&g.photo, e))?;
+    let hash = orientation_hash(ctx, &bytes, &g);
+    let path = exp.orientation_json();
+    if !force {
+        if let Ok(o) = Orientation::load(&path) {
+            if o.inputs_sha256 == hash {
+                return Ok((o, true));
+            }
+        }
+    }
+    let mode = cfg.search.mode;
+    let mut o = Orientation {
+        inputs_sha256: hash,
+        frame: frame.id.to_string(),
+        yaw_deg: 0.0,
+        pitch_deg: 0.0,
+        roll_deg: 0.0,
+        mode,
+        focal_scale: 1.0,
+        k1: cfg.camera.k1,
+        ssim: 0.0,
+        matches: 0,
+        rms_px: 0.0,
+        evaluations: 0,
+        method: "fixed".into(),
+    };
+    let photo = load_photo(&g.photo)?;
+    let texture = ctx.texture()?;
+    let scene = crate::orientation::search::Scene {
+        intrinsics: g.intrinsics,
+        earth: ctx.earth,
+        position_ecef_m: g.position_ecef_m,
+        velocity_ecef_m_s: g.velocity_ecef_m_s,
+        texture: &texture,
+    };
+    let matcher = matcher(ctx)?;
+    if let Some(p) = cfg.fixed_pointing(mode) {
+        o.yaw_deg = p.yaw_rad.to_degrees();
+        o.pitch_deg = p.pitch_rad.to_degrees();
+        o.roll_deg = p.roll_rad.to_degrees();
+    } else {
+        use crate::orientation::search;
+        let (w, h) = search::search_size(
+            g.intrinsics.width_px,
+            g.intrinsics.height_px,
+            cfg.search.render_long_side,
+        );
+        let gray = search::prepare_photo(
+            &image::DynamicImage::ImageRgb8(photo.clone()).to_luma8(),
+            w,
+            h,
+        );
+        let small_rgb = gray_to_rgb(&gray);
+        let count = |render: &crate::orientation::ssim::GrayF32| -> Result<usize> {
+            Ok(matcher
+                .match_images(&gray_to_rgb(render), &small_rgb)?
+                .inlier_count)
+        };
+        let r = search::search(&scene, &gray, &cfg.search, Some(&count))?;
+        o.yaw_deg = r.best.yaw_deg;
+        o.pitch_deg = r.best.pitch_deg;
+        o.roll_deg = r.best.roll_deg;
+        o.ssim = r.best.ssim;
+        o.matches = r.best.matches;
+        o.evaluations = r.evaluations;
+        o.method = "search".into();
+    }
+    o.save(&path)?;
+    Ok((o, false))
+}
