@@ -13,6 +13,7 @@ use crate::earth::{EarthModel, Geodetic, haversine_m};
 use crate::matcher::MatcherConfig;
 use crate::orbit::{Ephemeris, default_max_gap};
 use crate::orientation::search::{AngleRange, SearchConfig, prepare_photo, search};
+use crate::orientation::ssim::GrayF32;
 use crate::testing::splitmix64;
 use crate::texture::Texture;
 
@@ -211,12 +212,33 @@ fn search_then_refine_recovers_a_degraded_render_within_a_tenth_of_a_degree() {
         },
         fine_half_window_deg: [3.0, 3.0, 3.0],
         fine_step_deg: [1.0, 1.0, 1.0],
-        alpha: 0.0,
+        // S = SSIM + α·N_matches, N counted by the real matcher on the three
+        // best-SSIM candidates of each grid.
+        alpha: 0.001,
+        match_top_k: 3,
         render_long_side: 256,
     };
     let (ws, hs) = search_size(1536, 1024, cfg.render_long_side);
     let gray = image::DynamicImage::ImageRgb8(photo.clone()).to_luma8();
-    let searched = search(&scene, &prepare_photo(&gray, ws, hs), &cfg, None).unwrap();
+    let photo_search =
+        image::imageops::resize(&photo, ws, hs, image::imageops::FilterType::Triangle);
+    let match_calls = std::cell::Cell::new(0usize);
+    let count_inliers = |render: &GrayF32| -> crate::Result<usize> {
+        match_calls.set(match_calls.get() + 1);
+        let g = image::GrayImage::from_fn(render.width as u32, render.height as u32, |x, y| {
+            let v = render.data[y as usize * render.width + x as usize];
+            image::Luma([(v.clamp(0.0, 1.0) * 255.0).round() as u8])
+        });
+        let rgb = image::DynamicImage::ImageLuma8(g).to_rgb8();
+        Ok(matcher().match_images(&rgb, &photo_search)?.inlier_count)
+    };
+    let searched = search(
+        &scene,
+        &prepare_photo(&gray, ws, hs),
+        &cfg,
+        Some(&count_inliers),
+    )
+    .unwrap();
     let t_search = t0.elapsed().as_secs_f64();
     let from_search = CameraModel {
         pointing: searched.pointing(),
@@ -224,8 +246,10 @@ fn search_then_refine_recovers_a_degraded_render_within_a_tenth_of_a_degree() {
     };
     let e_search = errors_deg(&from_search, &truth);
     eprintln!(
-        "search: {} renders in {t_search:.1} s, best {:?}, errors {e_search:.3?}°",
-        searched.evaluations, searched.best
+        "search: {} renders, {} matcher calls in {t_search:.1} s, best {:?}, errors {e_search:.3?}°",
+        searched.evaluations,
+        match_calls.get(),
+        searched.best
     );
 
     let opts = RefineOptions {
@@ -253,6 +277,7 @@ fn search_then_refine_recovers_a_degraded_render_within_a_tenth_of_a_degree() {
     assert!((rep.model.focal_scale - 1.0).abs() < 2e-3);
     assert!(rep.rounds.len() >= 2, "at least one re-render");
     assert!(rep.fit.inlier_count >= 50);
+    assert!(match_calls.get() >= 3, "the matcher scored the search");
 }
 
 /// A "photo" taken with k1 = −0.02 and a focal length 1.5 % longer than the
