@@ -336,7 +336,10 @@ pub fn match_frames(
         let fit = fit_frame(ctx, &shifted, &o, &prev, &fit_opts);
         let fit = match fit {
             Ok(r) => {
-                FrameCamera::save(&frame_camera_record(&id, &shifted, &r)?, &exp.camera_json(&f.id))?;
+                FrameCamera::save(
+                    &frame_camera_record(&id, &shifted, &r)?,
+                    &exp.camera_json(&f.id),
+                )?;
                 s = s
                     .with("fit_rms_px", r.rms_px)
                     .with("fit_inliers", r.inlier_count as f64);
@@ -361,7 +364,9 @@ pub fn match_frames(
             }
         };
         if w.set.inlier_count < LOW_CONFIDENCE_INLIERS
-            || fit.as_ref().is_some_and(|r| r.rms_px >= LOW_CONFIDENCE_RMS_PX)
+            || fit
+                .as_ref()
+                .is_some_and(|r| r.rms_px >= LOW_CONFIDENCE_RMS_PX)
         {
             s.state = FrameState::LowConfidence;
             s.reason = Some(format!(

@@ -339,7 +339,13 @@ pub fn orient(ctx: &Context, frames: &[Frame], force: bool) -> Result<(Orientati
             focal_scale: o.focal_scale,
             k1: o.k1,
         };
-        match crate::orientation::refine::refine_pointing(&scene, &photo, &start, &matcher, &cfg.refine) {
+        match crate::orientation::refine::refine_pointing(
+            &scene,
+            &photo,
+            &start,
+            &matcher,
+            &cfg.refine,
+        ) {
             Ok(r) => {
                 let p = r.model.pointing;
                 o.yaw_deg = p.yaw_rad.to_degrees();
