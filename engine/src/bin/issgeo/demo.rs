@@ -103,9 +103,12 @@ pub fn run(a: DemoArgs) -> Result<()> {
         println!("wrote           {}", pair.display());
         crate::match_cmd::run(
             crate::match_cmd::MatchArgs {
-                photo: photo.clone(),
-                render: sim.clone(),
-                out: a.out.join(format!("{stem}_matches.csv")),
+                exp: None,
+                force: false,
+                frames: None,
+                photo: Some(photo.clone()),
+                render: Some(sim.clone()),
+                out: Some(a.out.join(format!("{stem}_matches.csv"))),
                 png: Some(a.out.join(format!("{stem}_matches.png"))),
                 long_side: 640,
                 max_keypoints: 1024,

@@ -141,3 +141,50 @@ pub fn config(a: &ConfigArgs) -> Result<()> {
     }
     anyhow::bail!("give --explain, or an exp.toml to check")
 }
+
+pub fn match_frames(a: &ExpArgs) -> Result<()> {
+    let (ctx, frames, mut status) = open(a)?;
+    stages::mark_missing(&mut status, &frames);
+    let r =
+        issgeo::pipeline::matching::match_frames(&ctx, &frames, &mut status, a.force, print_status);
+    status.save(&ctx.exp.status_json())?;
+    r?;
+    if let Ok(c) = std::fs::read_to_string(ctx.exp.clock_json()) {
+        if let Ok(c) = serde_json::from_str::<stages::ClockOffset>(&c) {
+            println!(
+                "clock offset    {:+.3} ± {:.3} s over {} frames ({} observations)",
+                c.offset_s, c.sigma_s, c.frames, c.observations
+            );
+        }
+    }
+    summary(&status, &frames);
+    Ok(())
+}
+
+pub fn georef(a: &ExpArgs) -> Result<()> {
+    let (ctx, frames, mut status) = open(a)?;
+    stages::mark_missing(&mut status, &frames);
+    let r = stages::georef(&ctx, &frames, &mut status, a.force, print_status);
+    status.save(&ctx.exp.status_json())?;
+    r?;
+    summary(&status, &frames);
+    println!("outputs         {}", ctx.exp.geo_dir().display());
+    Ok(())
+}
+
+/// Counts of frame states.
+pub fn summary(status: &StatusFile, frames: &[Frame]) {
+    let mut n = [0usize; 4];
+    for f in frames {
+        match status.frames.get(&f.id.to_string()).map(|s| s.state) {
+            Some(FrameState::Ok) | None => n[0] += 1,
+            Some(FrameState::LowConfidence) => n[1] += 1,
+            Some(FrameState::Rejected) => n[2] += 1,
+            Some(FrameState::Missing) => n[3] += 1,
+        }
+    }
+    println!(
+        "frames          {} ok, {} low-confidence, {} rejected, {} missing",
+        n[0], n[1], n[2], n[3]
+    );
+}

@@ -43,8 +43,11 @@ enum Command {
     Simulate(exp::ExpArgs),
     /// The documented experiment configuration (--explain), or check one.
     Config(exp::ConfigArgs),
-    /// Learned matches (DISK + LightGlue) between a photo and its render.
+    /// Learned matches (DISK + LightGlue): of an experiment (EXP: matches,
+    /// camera fit and GCPs per frame) or of one photo and render.
     Match(match_cmd::MatchArgs),
+    /// First georeferencing of an experiment: geo/<id>_rect.tif, .vrt, pixel mapping.
+    Georef(exp::ExpArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -66,6 +69,7 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(a) => exp::simulate(&a),
         Command::Config(a) => exp::config(&a),
         Command::Match(a) => match_cmd::run(a, cli.jobs.unwrap_or(0)),
+        Command::Georef(a) => exp::georef(&a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
