@@ -14,12 +14,14 @@
 pub mod camera;
 pub mod earth;
 pub mod error;
+pub mod eval;
 pub mod io;
 pub mod matcher;
 pub mod orbit;
 pub mod orientation;
 pub mod raycast;
 pub mod render;
+pub mod simulate;
 #[doc(hidden)]
 pub mod testing;
 pub mod texture;

@@ -1,0 +1,665 @@
+//! Check-point evaluation of a frame's GCPs against the true camera, the
+//! way GDAL or QGIS would use them.
+//!
+//! A georeferencer that reads the `.points` file (QGIS) or the VRT's GCPs
+//! (`gdalwarp -tps`) fits a thin-plate spline from photo pixels to lon/lat
+//! through the enabled GCPs and nothing else. So does this module
+//! ([`crate::warp::fit_image_to_ground`], λ = 0 unless asked otherwise,
+//! the same spline as GDAL's `-tps`). The spline is then evaluated at
+//! **check points** — a regular grid of photo pixel positions
+//! `((i + ½)·step, (j + ½)·step)` — that are not GCPs (no GCP within
+//! [`EvalOptions::min_gcp_distance_px`]) and whose true ray hits the Earth.
+//! The error at a check point is the great-circle distance (haversine on the
+//! 6 371 km sphere, [`crate::earth::haversine_m`]) between the spline's
+//! lon/lat and the true camera's ray-cast lon/lat.
+//!
+//! Errors are reported per band of **viewing angle from vertical**: the
+//! angle at the true ground point between the local vertical (the Earth
+//! model's outward normal, i.e. the geodetic up on WGS84) and the direction
+//! from the ground point to the camera. 0° = seen from straight above;
+//! it grows towards the limb (90° = grazing). It is larger than the camera's
+//! off-nadir angle because of the Earth's curvature. Bands are half-open,
+//! `[lo, hi)`.
+//!
+//! Two regions: **everywhere** (all check points) and **inside the hull**
+//! (check points inside the convex hull of the GCPs' pixel positions, where
+//! the spline interpolates instead of extrapolating).
+
+use crate::camera::Camera;
+use crate::earth::{EarthModel, haversine_m};
+use crate::raycast::pixel_to_ground;
+use crate::warp::{Gcp, fit_image_to_ground};
+use crate::{Error, Result};
+
+/// How to evaluate.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalOptions {
+    /// Spacing of the check-point grid, pixels.
+    pub grid_step_px: u32,
+    /// A grid point closer than this to a GCP is not a check point, pixels.
+    pub min_gcp_distance_px: f64,
+    /// Bands of viewing angle from vertical, degrees, `[lo, hi)`.
+    pub bands_deg: Vec<[f64; 2]>,
+    /// Regularisation of the spline (0 = exact interpolation, GDAL's `-tps`).
+    pub lambda: f64,
+}
+
+impl Default for EvalOptions {
+    fn default() -> Self {
+        EvalOptions {
+            grid_step_px: 16,
+            min_gcp_distance_px: 2.0,
+            bands_deg: vec![[0.0, 45.0], [45.0, 60.0], [60.0, 75.0], [75.0, 90.0]],
+            lambda: 0.0,
+        }
+    }
+}
+
+impl EvalOptions {
+    fn validate(&self) -> Result<()> {
+        if self.grid_step_px == 0 {
+            return Err(Error::param("grid_step_px", "must be ≥ 1"));
+        }
+        if !(self.min_gcp_distance_px.is_finite() && self.min_gcp_distance_px >= 0.0) {
+            return Err(Error::param(
+                "min_gcp_distance_px",
+                format!("{} is not ≥ 0", self.min_gcp_distance_px),
+            ));
+        }
+        for b in &self.bands_deg {
+            if !(b[0].is_finite() && b[1].is_finite() && b[0] < b[1]) {
+                return Err(Error::param(
+                    "bands_deg",
+                    format!("[{}, {}) is not an interval", b[0], b[1]),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Statistics of a set of check-point errors, metres. `None` when empty.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Stats {
+    pub count: usize,
+    /// Median (mean of the two middle values for an even count).
+    pub median_m: Option<f64>,
+    /// 95th percentile, nearest rank (the ⌈0.95·n⌉-th smallest value).
+    pub p95_m: Option<f64>,
+    pub max_m: Option<f64>,
+    pub rms_m: Option<f64>,
+}
+
+impl Stats {
+    /// Statistics of `errors_m` (any order).
+    pub fn of(errors_m: &[f64]) -> Stats {
+        let mut v: Vec<f64> = errors_m.to_vec();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        if n == 0 {
+            return Stats {
+                count: 0,
+                median_m: None,
+                p95_m: None,
+                max_m: None,
+                rms_m: None,
+            };
+        }
+        let median = if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            0.5 * (v[n / 2 - 1] + v[n / 2])
+        };
+        let rank = ((0.95 * n as f64).ceil() as usize).clamp(1, n);
+        Stats {
+            count: n,
+            median_m: Some(median),
+            p95_m: Some(v[rank - 1]),
+            max_m: Some(v[n - 1]),
+            rms_m: Some((v.iter().map(|e| e * e).sum::<f64>() / n as f64).sqrt()),
+        }
+    }
+}
+
+/// Statistics of one band of viewing angle.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BandStats {
+    pub lo_deg: f64,
+    pub hi_deg: f64,
+    #[serde(flatten)]
+    pub stats: Stats,
+}
+
+/// All check points of a region, and per band.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RegionStats {
+    pub all: Stats,
+    pub bands: Vec<BandStats>,
+}
+
+/// One check point.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CheckPoint {
+    /// Continuous pixel position (centres at +0.5).
+    pub pixel: f64,
+    pub line: f64,
+    /// Viewing angle from vertical at the true ground point, degrees.
+    pub view_angle_deg: f64,
+    /// Distance between the spline's and the true lon/lat, metres.
+    pub error_m: f64,
+    /// Inside the convex hull of the GCPs' pixel positions.
+    pub inside_hull: bool,
+}
+
+/// The evaluation of one frame.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FrameEval {
+    pub id: String,
+    /// GCPs given, and how many the spline merged as duplicates.
+    pub gcps: usize,
+    pub merged_gcps: usize,
+    pub everywhere: RegionStats,
+    pub inside_hull: RegionStats,
+    /// Every check point (not serialised: the statistics are the report).
+    #[serde(skip)]
+    pub check_points: Vec<CheckPoint>,
+}
+
+/// Viewing angle from vertical, radians, of the ground point `ground_ecef_m`
+/// (on `earth`'s surface, at `lat_rad`, `lon_rad`) seen from `camera_ecef_m`.
+pub fn view_angle_rad(
+    earth: &EarthModel,
+    lat_rad: f64,
+    lon_rad: f64,
+    ground_ecef_m: glam::DVec3,
+    camera_ecef_m: glam::DVec3,
+) -> f64 {
+    let up = earth.up(lat_rad, lon_rad);
+    let to_cam = (camera_ecef_m - ground_ecef_m).normalize();
+    up.dot(to_cam).clamp(-1.0, 1.0).acos()
+}
+
+/// Evaluate the enabled GCPs `gcps` of frame `id` against its true camera.
+///
+/// # Errors
+/// The spline cannot be fitted (fewer than 3 distinct GCPs, collinear,
+/// non-finite values: the error says which), invalid options, or no check
+/// point hits the Earth.
+pub fn evaluate_frame(
+    id: &str,
+    gcps: &[Gcp],
+    camera: &Camera,
+    earth: &EarthModel,
+    opts: &EvalOptions,
+) -> Result<FrameEval> {
+    opts.validate()?;
+    let fit = fit_image_to_ground(gcps, opts.lambda)?;
+    let hull = convex_hull(gcps.iter().map(|g| (g.pixel, g.line)).collect());
+    let (w, h) = (camera.intrinsics.width_px, camera.intrinsics.height_px);
+    let step = opts.grid_step_px as f64;
+    let d2_min = opts.min_gcp_distance_px * opts.min_gcp_distance_px;
+    let mut points = Vec::new();
+    let (nx, ny) = (w.div_ceil(opts.grid_step_px), h.div_ceil(opts.grid_step_px));
+    for j in 0..ny {
+        for i in 0..nx {
+            let (px, py) = ((i as f64 + 0.5) * step, (j as f64 + 0.5) * step);
+            if px >= w as f64 || py >= h as f64 {
+                continue;
+            }
+            let near_gcp = gcps.iter().any(|g| {
+                let (dx, dy) = (g.pixel - px, g.line - py);
+                dx * dx + dy * dy < d2_min
+            });
+            if near_gcp {
+                continue;
+            }
+            let Some(t) = pixel_to_ground(camera, earth, None, px, py) else {
+                continue;
+            };
+            let angle = view_angle_rad(
+                earth,
+                t.lat_rad,
+                t.lon_rad,
+                earth.to_ecef(t),
+                camera.position_ecef_m,
+            );
+            let (lon_deg, lat_deg) = fit.tps.eval(px, py);
+            let error_m = haversine_m(
+                t.lat_rad,
+                t.lon_rad,
+                lat_deg.to_radians(),
+                lon_deg.to_radians(),
+            );
+            points.push(CheckPoint {
+                pixel: px,
+                line: py,
+                view_angle_deg: angle.to_degrees(),
+                error_m,
+                inside_hull: inside_convex(&hull, (px, py)),
+            });
+        }
+    }
+    if points.is_empty() {
+        return Err(Error::no_data(format!(
+            "frame {id}: no check point of the {}-px grid hits the Earth",
+            opts.grid_step_px
+        )));
+    }
+    let everywhere = region_stats(&points, &opts.bands_deg, |_| true);
+    let inside_hull = region_stats(&points, &opts.bands_deg, |p| p.inside_hull);
+    Ok(FrameEval {
+        id: id.to_string(),
+        gcps: gcps.len(),
+        merged_gcps: fit.merged.len(),
+        everywhere,
+        inside_hull,
+        check_points: points,
+    })
+}
+
+fn region_stats(
+    points: &[CheckPoint],
+    bands: &[[f64; 2]],
+    keep: impl Fn(&CheckPoint) -> bool,
+) -> RegionStats {
+    let kept: Vec<&CheckPoint> = points.iter().filter(|p| keep(p)).collect();
+    let errors = |lo: f64, hi: f64| -> Vec<f64> {
+        kept.iter()
+            .filter(|p| p.view_angle_deg >= lo && p.view_angle_deg < hi)
+            .map(|p| p.error_m)
+            .collect()
+    };
+    RegionStats {
+        all: Stats::of(&kept.iter().map(|p| p.error_m).collect::<Vec<_>>()),
+        bands: bands
+            .iter()
+            .map(|&[lo, hi]| BandStats {
+                lo_deg: lo,
+                hi_deg: hi,
+                stats: Stats::of(&errors(lo, hi)),
+            })
+            .collect(),
+    }
+}
+
+/// Convex hull (Andrew's monotone chain), counter-clockwise in (x, y) with
+/// y down — i.e. the sign of the cross product is consistent, which is all
+/// [`inside_convex`] needs. Collinear points are dropped.
+fn convex_hull(mut p: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+    p.retain(|q| q.0.is_finite() && q.1.is_finite());
+    p.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    p.dedup();
+    if p.len() < 3 {
+        return p;
+    }
+    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
+        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+    };
+    let mut hull: Vec<(f64, f64)> = Vec::with_capacity(2 * p.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &(f64, f64)>> = if pass == 0 {
+            Box::new(p.iter())
+        } else {
+            Box::new(p.iter().rev())
+        };
+        for &q in iter {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(q);
+        }
+        hull.pop(); // the last point starts the other chain
+    }
+    hull
+}
+
+/// Whether `q` is inside (or on) the convex polygon `hull`; false for a
+/// degenerate hull (fewer than 3 vertices).
+fn inside_convex(hull: &[(f64, f64)], q: (f64, f64)) -> bool {
+    if hull.len() < 3 {
+        return false;
+    }
+    (0..hull.len()).all(|i| {
+        let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
+        (b.0 - a.0) * (q.1 - a.1) - (b.1 - a.1) * (q.0 - a.0) >= 0.0
+    })
+}
+
+/// The evaluation of a timelapse: every frame, and all check points pooled.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EvalReport {
+    pub options: EvalOptions,
+    pub frames: Vec<FrameEval>,
+    /// Check points of every frame together.
+    pub pooled_everywhere: RegionStats,
+    pub pooled_inside_hull: RegionStats,
+    /// Frames that could not be evaluated, with the reason (a missing
+    /// `.points` file, too few GCPs, a spline that cannot be fitted…).
+    pub skipped: Vec<SkippedFrame>,
+}
+
+/// A frame left out of an [`EvalReport`], and why.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct SkippedFrame {
+    pub id: String,
+    pub reason: String,
+}
+
+impl EvalReport {
+    /// Pool the check points of `frames` (evaluated with `options`);
+    /// `skipped` lists the frames that could not be evaluated.
+    pub fn new(
+        options: EvalOptions,
+        frames: Vec<FrameEval>,
+        skipped: Vec<SkippedFrame>,
+    ) -> EvalReport {
+        let all: Vec<CheckPoint> = frames
+            .iter()
+            .flat_map(|f| f.check_points.iter().copied())
+            .collect();
+        EvalReport {
+            pooled_everywhere: region_stats(&all, &options.bands_deg, |_| true),
+            pooled_inside_hull: region_stats(&all, &options.bands_deg, |p| p.inside_hull),
+            options,
+            frames,
+            skipped,
+        }
+    }
+
+    /// The report as pretty JSON.
+    pub fn to_json(&self) -> Result<String> {
+        serde_json::to_string_pretty(self)
+            .map_err(|e| Error::param("evaluation report", format!("serialisation failed: {e}")))
+    }
+
+    /// Write the JSON report atomically.
+    pub fn write_json(&self, path: &std::path::Path) -> Result<()> {
+        crate::io::write_bytes_atomic(path, self.to_json()?.as_bytes())
+    }
+}
+
+fn fmt_m(v: Option<f64>) -> String {
+    v.map_or("-".into(), |x| format!("{x:.1}"))
+}
+
+fn write_region(
+    f: &mut std::fmt::Formatter<'_>,
+    label: &str,
+    region: &str,
+    r: &RegionStats,
+) -> std::fmt::Result {
+    let row = |f: &mut std::fmt::Formatter<'_>, band: &str, s: &Stats| {
+        writeln!(
+            f,
+            "{label:<18} {region:<11} {band:>9} {:>7} {:>10} {:>10} {:>10}",
+            s.count,
+            fmt_m(s.median_m),
+            fmt_m(s.p95_m),
+            fmt_m(s.max_m)
+        )
+    };
+    for b in &r.bands {
+        row(f, &format!("{:.0}–{:.0}°", b.lo_deg, b.hi_deg), &b.stats)?;
+    }
+    row(f, "all", &r.all)
+}
+
+impl std::fmt::Display for EvalReport {
+    /// A table: frame, region, band of viewing angle, count, median, p95 and
+    /// max error in metres.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "{:<18} {:<11} {:>9} {:>7} {:>10} {:>10} {:>10}",
+            "frame", "region", "view", "points", "median_m", "p95_m", "max_m"
+        )?;
+        for fr in &self.frames {
+            let label = format!("{} ({})", fr.id, fr.gcps);
+            write_region(f, &label, "everywhere", &fr.everywhere)?;
+            write_region(f, &label, "in hull", &fr.inside_hull)?;
+        }
+        if self.frames.len() > 1 {
+            write_region(f, "pooled", "everywhere", &self.pooled_everywhere)?;
+            write_region(f, "pooled", "in hull", &self.pooled_inside_hull)?;
+        }
+        for s in &self.skipped {
+            writeln!(f, "{:<18} skipped: {}", s.id, s.reason)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::simulate::truth::tests::default_camera;
+    use crate::simulate::{TimelapseSpec, exact_gcps, exact_gcps_grid};
+
+    fn band<'a>(r: &'a RegionStats, lo: f64) -> &'a Stats {
+        &r.bands.iter().find(|b| b.lo_deg == lo).unwrap().stats
+    }
+
+    #[test]
+    fn stats_median_p95_and_empty() {
+        let s = Stats::of(&[4.0, 1.0, 3.0, 2.0]);
+        assert_eq!(s.median_m, Some(2.5));
+        assert_eq!(s.p95_m, Some(4.0));
+        assert_eq!(s.max_m, Some(4.0));
+        let v: Vec<f64> = (1..=100).map(|k| k as f64).collect();
+        assert_eq!(Stats::of(&v).p95_m, Some(95.0));
+        assert_eq!(Stats::of(&v).median_m, Some(50.5));
+        assert_eq!(Stats::of(&[]).count, 0);
+        assert_eq!(Stats::of(&[]).median_m, None);
+    }
+
+    #[test]
+    fn hull_and_inside() {
+        let h = convex_hull(vec![
+            (0.0, 0.0),
+            (10.0, 0.0),
+            (10.0, 10.0),
+            (0.0, 10.0),
+            (5.0, 5.0),
+            (5.0, 0.0),
+        ]);
+        assert_eq!(h.len(), 4, "{h:?}");
+        assert!(inside_convex(&h, (5.0, 5.0)));
+        assert!(inside_convex(&h, (0.0, 3.0)), "on the edge counts");
+        assert!(!inside_convex(&h, (10.5, 5.0)));
+        assert!(!inside_convex(
+            &convex_hull(vec![(0.0, 0.0), (1.0, 1.0), (2.0, 2.0)]),
+            (1.0, 1.0)
+        ));
+    }
+
+    #[test]
+    fn view_angle_is_zero_below_and_grows_outwards() {
+        let spec = TimelapseSpec {
+            pointing: crate::camera::Pointing::default(), // nadir
+            width_px: 300,
+            height_px: 200,
+            ..TimelapseSpec::default()
+        };
+        let cam = default_camera(&spec);
+        let earth = spec.earth;
+        let angle_at = |px: f64, py: f64| {
+            let g = pixel_to_ground(&cam, &earth, None, px, py).unwrap();
+            view_angle_rad(
+                &earth,
+                g.lat_rad,
+                g.lon_rad,
+                earth.to_ecef(g),
+                cam.position_ecef_m,
+            )
+            .to_degrees()
+        };
+        assert!(angle_at(150.0, 100.0) < 0.2, "{}", angle_at(150.0, 100.0));
+        // At the left edge the off-nadir angle is hfov/2 ≈ 32.7°; curvature
+        // adds ~2° at 420 km.
+        let off_nadir = cam.intrinsics.hfov_rad().to_degrees() / 2.0;
+        let edge = angle_at(0.0, 100.0);
+        assert!(
+            edge > off_nadir && edge < off_nadir + 4.0,
+            "{edge} vs {off_nadir}"
+        );
+    }
+
+    /// Exact GCPs from the truth camera of an oblique 28 mm frame (the
+    /// default spec at full 1424 × 948): a TPS through 150 random GCPs is off
+    /// by hundreds of metres, through 1000 by much less — the point
+    /// that density matters.
+    #[test]
+    fn sparse_gcps_err_by_hundreds_of_metres_dense_much_less() {
+        let spec = TimelapseSpec::default();
+        let cam = default_camera(&spec);
+        let earth = spec.earth;
+        let opts = EvalOptions::default();
+        let sparse = evaluate_frame(
+            "sparse",
+            &exact_gcps(&cam, &earth, 150, 11),
+            &cam,
+            &earth,
+            &opts,
+        )
+        .unwrap();
+        let dense = evaluate_frame(
+            "dense",
+            &exact_gcps(&cam, &earth, 1000, 12),
+            &cam,
+            &earth,
+            &opts,
+        )
+        .unwrap();
+        let grid = evaluate_frame(
+            "grid",
+            &exact_gcps_grid(&cam, &earth, 38, 26),
+            &cam,
+            &earth,
+            &opts,
+        )
+        .unwrap();
+        let report = EvalReport::new(
+            opts,
+            vec![sparse.clone(), dense.clone(), grid.clone()],
+            vec![],
+        );
+        eprintln!("{report}");
+        let json = report.to_json().unwrap();
+        let back: serde_json::Value = serde_json::from_str(&json).unwrap();
+        assert_eq!(back["frames"][0]["gcps"], 150);
+        assert_eq!(back["frames"].as_array().unwrap().len(), 3);
+
+        for e in [&sparse, &dense] {
+            assert!(e.everywhere.all.count > 3000, "{}", e.everywhere.all.count);
+            assert!(e.inside_hull.all.count <= e.everywhere.all.count);
+            let banded: usize = e.everywhere.bands.iter().map(|b| b.stats.count).sum();
+            assert_eq!(banded, e.everywhere.all.count, "every point is in a band");
+        }
+        let med = |s: &Stats| s.median_m.unwrap();
+        let p95 = |s: &Stats| s.p95_m.unwrap();
+        // Sparse: a median of the order of hundreds of metres overall.
+        let s_all = med(&sparse.everywhere.all);
+        assert!((50.0..2_000.0).contains(&s_all), "sparse median {s_all} m");
+        // Dense: several times better in the median and at p95, in every
+        // band below 75° that has points.
+        let d_all = med(&dense.everywhere.all);
+        assert!(d_all < s_all / 3.0, "dense {d_all} m vs sparse {s_all} m");
+        assert!(p95(&dense.everywhere.all) < p95(&sparse.everywhere.all) / 2.0);
+        for lo in [45.0, 60.0] {
+            let (s, d) = (band(&sparse.everywhere, lo), band(&dense.everywhere, lo));
+            assert!(
+                s.count > 100 && d.count > 100,
+                "band {lo}: {} / {}",
+                s.count,
+                d.count
+            );
+            assert!(med(d) < med(s), "band {lo}: {} vs {}", med(d), med(s));
+        }
+        // Errors grow with the viewing angle (the far field dominates).
+        let d = &dense.everywhere;
+        assert!(med(band(d, 60.0)) > med(band(d, 45.0)));
+        // Inside the hull the spline interpolates: no worse at the median.
+        assert!(med(&dense.inside_hull.all) <= d_all * 1.01);
+        // A grid that covers the frame's corners beats as many random GCPs
+        // below 60°, where random ones leave the corners to extrapolation.
+        for lo in [0.0, 45.0] {
+            let (g, d) = (band(&grid.everywhere, lo), band(&dense.everywhere, lo));
+            assert!(
+                med(g) < med(d) && g.max_m < d.max_m,
+                "band {lo}: {g:?} vs {d:?}"
+            );
+        }
+    }
+
+    /// The spline is global: GCPs near the limb, where lon/lat bends
+    /// sharply, spoil it in the near field too. Leaving out the grid GCPs
+    /// seen at more than 80° from vertical makes the p95 below 60° better.
+    #[test]
+    fn gcps_near_the_limb_spoil_the_near_field() {
+        let spec = TimelapseSpec::default();
+        let cam = default_camera(&spec);
+        let earth = spec.earth;
+        let opts = EvalOptions::default();
+        let all = exact_gcps_grid(&cam, &earth, 38, 26);
+        let below_80: Vec<Gcp> = all
+            .iter()
+            .copied()
+            .filter(|g| {
+                let t = crate::earth::Geodetic::from_degrees(g.lat_deg, g.lon_deg, 0.0);
+                let a = view_angle_rad(
+                    &earth,
+                    t.lat_rad,
+                    t.lon_rad,
+                    earth.to_ecef(t),
+                    cam.position_ecef_m,
+                );
+                a < 80f64.to_radians()
+            })
+            .collect();
+        assert!(
+            below_80.len() + 20 < all.len(),
+            "{} of {}",
+            below_80.len(),
+            all.len()
+        );
+        let e_all = evaluate_frame("all", &all, &cam, &earth, &opts).unwrap();
+        let e_80 = evaluate_frame("<80°", &below_80, &cam, &earth, &opts).unwrap();
+        eprintln!(
+            "{}",
+            EvalReport::new(opts, vec![e_all.clone(), e_80.clone()], vec![])
+        );
+        for lo in [0.0, 45.0] {
+            let (a, b) = (band(&e_all.everywhere, lo), band(&e_80.everywhere, lo));
+            assert!(b.p95_m < a.p95_m, "band {lo}: {b:?} vs {a:?}");
+        }
+    }
+
+    #[test]
+    fn degenerate_gcps_are_an_error() {
+        let spec = TimelapseSpec {
+            width_px: 300,
+            height_px: 200,
+            ..TimelapseSpec::default()
+        };
+        let cam = default_camera(&spec);
+        let line: Vec<Gcp> = (0..10)
+            .map(|k| Gcp {
+                pixel: 10.0 * k as f64,
+                line: 10.0 * k as f64,
+                lon_deg: 10.0 + k as f64 * 0.1,
+                lat_deg: 45.0 + k as f64 * 0.1,
+            })
+            .collect();
+        assert!(evaluate_frame("x", &line, &cam, &spec.earth, &EvalOptions::default()).is_err());
+        let gcps = exact_gcps(&cam, &spec.earth, 50, 1);
+        let bad = EvalOptions {
+            grid_step_px: 0,
+            ..EvalOptions::default()
+        };
+        assert!(evaluate_frame("x", &gcps, &cam, &spec.earth, &bad).is_err());
+    }
+}
