@@ -258,6 +258,36 @@ pub fn evaluate_frame(
     })
 }
 
+/// Evaluate every frame of a synthetic timelapse against its truth
+/// ([`crate::simulate::load_truth`]). `gcps_for` gives a frame's enabled GCPs
+/// (typically read from its `.points` file); a frame for which it fails, or
+/// whose GCPs cannot be evaluated, is listed in [`EvalReport::skipped`] with
+/// the reason, and the other frames are still evaluated.
+///
+/// # Errors
+/// Only invalid options.
+pub fn evaluate_truth(
+    truth: &crate::simulate::Truth,
+    opts: &EvalOptions,
+    mut gcps_for: impl FnMut(&crate::simulate::FrameTruth) -> Result<Vec<Gcp>>,
+) -> Result<EvalReport> {
+    opts.validate()?;
+    let mut frames = Vec::new();
+    let mut skipped = Vec::new();
+    for f in &truth.frames {
+        let evaluated = gcps_for(f)
+            .and_then(|gcps| evaluate_frame(&f.id, &gcps, &f.camera(), &truth.spec.earth, opts));
+        match evaluated {
+            Ok(e) => frames.push(e),
+            Err(e) => skipped.push(SkippedFrame {
+                id: f.id.clone(),
+                reason: e.to_string(),
+            }),
+        }
+    }
+    Ok(EvalReport::new(opts.clone(), frames, skipped))
+}
+
 fn region_stats(
     points: &[CheckPoint],
     bands: &[[f64; 2]],
@@ -395,7 +425,7 @@ fn write_region(
     let row = |f: &mut std::fmt::Formatter<'_>, band: &str, s: &Stats| {
         writeln!(
             f,
-            "{label:<18} {region:<11} {band:>9} {:>7} {:>10} {:>10} {:>10}",
+            "{label:<24} {region:<11} {band:>9} {:>7} {:>10} {:>10} {:>10}",
             s.count,
             fmt_m(s.median_m),
             fmt_m(s.p95_m),
@@ -414,7 +444,7 @@ impl std::fmt::Display for EvalReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(
             f,
-            "{:<18} {:<11} {:>9} {:>7} {:>10} {:>10} {:>10}",
+            "{:<24} {:<11} {:>9} {:>7} {:>10} {:>10} {:>10}",
             "frame", "region", "view", "points", "median_m", "p95_m", "max_m"
         )?;
         for fr in &self.frames {
@@ -427,7 +457,7 @@ impl std::fmt::Display for EvalReport {
             write_region(f, "pooled", "in hull", &self.pooled_inside_hull)?;
         }
         for s in &self.skipped {
-            writeln!(f, "{:<18} skipped: {}", s.id, s.reason)?;
+            writeln!(f, "{:<24} skipped: {}", s.id, s.reason)?;
         }
         Ok(())
     }
@@ -636,6 +666,71 @@ mod tests {
             let (a, b) = (band(&e_all.everywhere, lo), band(&e_80.everywhere, lo));
             assert!(b.p95_m < a.p95_m, "band {lo}: {b:?} vs {a:?}");
         }
+    }
+
+    /// The `issgeo eval` path: a generated experiment, its `truth.json`
+    /// read back, GCPs per frame (here exact ones from the loaded camera,
+    /// and a failure for the middle frame), one report.
+    #[test]
+    fn evaluates_a_generated_timelapse_and_lists_skipped_frames() {
+        use crate::simulate::{generate, load_truth};
+        use crate::testing::repo_data;
+        let tex =
+            crate::texture::Texture::load(&repo_data("textures/BlackMarble_VIIRS_4096x2048.jpg"))
+                .unwrap();
+        let spec = TimelapseSpec {
+            width_px: 360,
+            height_px: 240,
+            ..TimelapseSpec::default()
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let eph = crate::simulate::truth::tests::ephemeris();
+        generate(&spec, &eph, &tex, dir.path()).unwrap();
+        let truth = load_truth(&dir.path().join("truth.json")).unwrap();
+        let opts = EvalOptions {
+            grid_step_px: 8,
+            ..EvalOptions::default()
+        };
+        let report = evaluate_truth(&truth, &opts, |f| {
+            if f.id.ends_with("000002") {
+                return Err(Error::no_data(format!("{}.points is missing", f.id)));
+            }
+            Ok(crate::simulate::exact_gcps_grid(
+                &f.camera(),
+                &truth.spec.earth,
+                20,
+                14,
+            ))
+        })
+        .unwrap();
+        let text = report.to_string();
+        eprintln!("{text}");
+        assert_eq!(report.frames.len(), 2);
+        assert_eq!(report.skipped.len(), 1);
+        assert!(report.skipped[0].reason.contains("ISS999-E-000002.points"));
+        assert!(text.contains("ISS999-E-000002") && text.contains("skipped"));
+        let pooled = &report.pooled_everywhere.all;
+        assert_eq!(
+            pooled.count,
+            report
+                .frames
+                .iter()
+                .map(|f| f.everywhere.all.count)
+                .sum::<usize>()
+        );
+        // Exact GCPs every ~18 px of this 360-px frame (~70 px at full
+        // size): tens of metres at the median below 60° (a camera rebuilt
+        // wrongly from truth.json would be kilometres off).
+        for lo in [0.0, 45.0] {
+            let m = band(&report.pooled_everywhere, lo).median_m.unwrap();
+            assert!(m < 100.0, "band {lo}: median {m} m");
+        }
+        let path = dir.path().join("eval.json");
+        report.write_json(&path).unwrap();
+        let back: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        assert_eq!(back["skipped"][0]["id"], "ISS999-E-000002");
+        assert!(back["pooled_everywhere"]["bands"][0]["median_m"].is_number());
     }
 
     #[test]
