@@ -669,10 +669,13 @@ mod tests {
     }
 
     /// The `issgeo eval` path: a generated experiment, its `truth.json`
-    /// read back, GCPs per frame (here exact ones from the loaded camera,
-    /// and a failure for the middle frame), one report.
+    /// read back, each frame's GCPs written to and read from a QGIS
+    /// `.points` file (exact GCPs from the loaded camera, enabled, plus
+    /// grossly wrong ones, disabled: only the enabled rows may count), the
+    /// middle frame's file missing; one report.
     #[test]
-    fn evaluates_a_generated_timelapse_and_lists_skipped_frames() {
+    fn evaluates_a_generated_timelapse_through_points_files() {
+        use crate::gcp::{PointsFile, PointsRow, read_points, write_points};
         use crate::simulate::{generate, load_truth};
         use crate::testing::repo_data;
         let tex =
@@ -687,28 +690,54 @@ mod tests {
         let eph = crate::simulate::truth::tests::ephemeris();
         generate(&spec, &eph, &tex, dir.path()).unwrap();
         let truth = load_truth(&dir.path().join("truth.json")).unwrap();
+        let points_path = |id: &str| dir.path().join("gcps").join(format!("{id}.points"));
+        let mut enabled = Vec::new();
+        for f in truth.frames.iter().filter(|f| !f.id.ends_with("000002")) {
+            let exact = crate::simulate::exact_gcps_grid(&f.camera(), &truth.spec.earth, 20, 14);
+            let mut rows: Vec<PointsRow> = exact
+                .iter()
+                .map(|g| PointsRow::from_gcp(g, true, 0.0, 0.0))
+                .collect();
+            for g in exact.iter().step_by(7) {
+                let wrong = Gcp {
+                    pixel: g.pixel + 3.3,
+                    lon_deg: g.lon_deg + 0.5,
+                    ..*g
+                };
+                rows.push(PointsRow::from_gcp(&wrong, false, 0.0, 0.0));
+            }
+            let file = PointsFile {
+                rows,
+                ..PointsFile::default()
+            };
+            write_points(&points_path(&f.id), &file).unwrap();
+            enabled.push(exact.len());
+        }
         let opts = EvalOptions {
             grid_step_px: 8,
             ..EvalOptions::default()
         };
         let report = evaluate_truth(&truth, &opts, |f| {
-            if f.id.ends_with("000002") {
-                return Err(Error::no_data(format!("{}.points is missing", f.id)));
-            }
-            Ok(crate::simulate::exact_gcps_grid(
-                &f.camera(),
-                &truth.spec.earth,
-                20,
-                14,
-            ))
+            Ok(read_points(&points_path(&f.id))?.enabled_gcps())
         })
         .unwrap();
         let text = report.to_string();
         eprintln!("{text}");
         assert_eq!(report.frames.len(), 2);
+        let used: Vec<usize> = report.frames.iter().map(|f| f.gcps).collect();
+        assert_eq!(used, enabled, "only the enabled rows are GCPs");
+        assert!(
+            enabled.iter().all(|&n| n > 100 && n < 20 * 14),
+            "{enabled:?}: sky is left out"
+        );
         assert_eq!(report.skipped.len(), 1);
-        assert!(report.skipped[0].reason.contains("ISS999-E-000002.points"));
-        assert!(text.contains("ISS999-E-000002") && text.contains("skipped"));
+        assert_eq!(report.skipped[0].id, "ISS999-E-000002");
+        assert!(
+            report.skipped[0].reason.contains("ISS999-E-000002.points"),
+            "{:?}",
+            report.skipped
+        );
+        assert!(text.contains("skipped"));
         let pooled = &report.pooled_everywhere.all;
         assert_eq!(
             pooled.count,
@@ -719,8 +748,9 @@ mod tests {
                 .sum::<usize>()
         );
         // Exact GCPs every ~18 px of this 360-px frame (~70 px at full
-        // size): tens of metres at the median below 60° (a camera rebuilt
-        // wrongly from truth.json would be kilometres off).
+        // size): tens of metres at the median below 60°. A disabled row used
+        // by mistake, or a camera rebuilt wrongly from truth.json, would be
+        // kilometres off.
         for lo in [0.0, 45.0] {
             let m = band(&report.pooled_everywhere, lo).median_m.unwrap();
             assert!(m < 100.0, "band {lo}: median {m} m");
