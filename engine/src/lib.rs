@@ -14,6 +14,7 @@
 pub mod camera;
 pub mod earth;
 pub mod error;
+pub mod eval;
 pub mod gcp;
 pub mod georef;
 pub mod io;
@@ -23,6 +24,7 @@ pub mod orientation;
 pub mod pipeline;
 pub mod raycast;
 pub mod render;
+pub mod simulate;
 #[doc(hidden)]
 pub mod testing;
 pub mod texture;
