@@ -35,7 +35,9 @@
 //! [`DenseOptions::max_local_residual_px`]. The median makes one bad match
 //! harmless; the radius keeps the model from being trusted far from any
 //! evidence (in practice: dark sea, cloud, or the far field past the last
-//! matched city). Disabled samples are returned too (with `enabled =
+//! matched city) — unless [`DenseOptions::extrapolate`] is set, which
+//! enables samples without nearby matches (but never those whose nearby
+//! matches contradict the model). Disabled samples are returned too (with `enabled =
 //! false`), so a `.points` file can list them with `enable` 0.
 //!
 //! [`geolocation_arrays`] samples the lon/lat of every `step`-th pixel
@@ -74,6 +76,13 @@ pub struct DenseOptions {
     /// axis in the far field, where the spline needs it most). At or above
     /// `max_view_angle_rad`: no refinement.
     pub far_field_refine_above_rad: f64,
+    /// Also enable samples with fewer than `min_support_matches` matches
+    /// nearby (dark sea, cloud): the camera is a rigid model of a handful of
+    /// parameters fitted to the whole frame's matches, and its prediction
+    /// there is far better than the spline's extrapolation from the GCPs
+    /// around. Samples where nearby matches contradict the model (median
+    /// residual over the limit) stay disabled either way.
+    pub extrapolate: bool,
 }
 
 impl Default for DenseOptions {
@@ -86,6 +95,7 @@ impl Default for DenseOptions {
             max_local_residual_px: 2.0,
             edge_points: true,
             far_field_refine_above_rad: 60f64.to_radians(),
+            extrapolate: false,
         }
     }
 }
@@ -445,8 +455,12 @@ pub fn dense_gcps(
             Sample::TooOblique => too_oblique += 1,
             Sample::Usable(g, angle) => {
                 let (n, med) = index.support(px, py);
-                let enabled =
-                    n >= opts.min_support_matches.max(1) && med <= opts.max_local_residual_px;
+                let supported = n >= opts.min_support_matches.max(1);
+                let enabled = if supported {
+                    med <= opts.max_local_residual_px
+                } else {
+                    opts.extrapolate
+                };
                 points.push(DenseGcp {
                     gcp: Gcp {
                         pixel: px,

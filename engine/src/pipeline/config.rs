@@ -219,6 +219,10 @@ pub struct GcpSection {
     pub max_local_residual_px: f64,
     /// Cells seen more obliquely than this get extra samples, degrees.
     pub far_field_refine_above_deg: f64,
+    /// Enable dense GCPs without nearby matches too (dark sea, cloud): the
+    /// fitted camera is rigid, and its prediction there beats the spline's
+    /// extrapolation; GCPs whose nearby matches contradict it stay disabled.
+    pub extrapolate: bool,
 }
 
 impl Default for GcpSection {
@@ -232,6 +236,7 @@ impl Default for GcpSection {
             min_support_matches: d.min_support_matches,
             max_local_residual_px: d.max_local_residual_px,
             far_field_refine_above_deg: d.far_field_refine_above_rad.to_degrees().round(),
+            extrapolate: true,
         }
     }
 }
@@ -247,6 +252,7 @@ impl GcpSection {
             max_local_residual_px: self.max_local_residual_px,
             edge_points: true,
             far_field_refine_above_rad: self.far_field_refine_above_deg.to_radians(),
+            extrapolate: self.extrapolate,
         }
     }
 }

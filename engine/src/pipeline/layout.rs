@@ -112,6 +112,10 @@ impl Experiment {
     pub fn sim_png(&self, id: &FrameId) -> PathBuf {
         self.root.join("sim").join(format!("{id}_sim.png"))
     }
+    /// The camera that made `sim/<id>_sim.png`.
+    pub fn sim_camera_json(&self, id: &FrameId) -> PathBuf {
+        self.root.join("sim").join(format!("{id}_sim.json"))
+    }
     pub fn points(&self, id: &FrameId) -> PathBuf {
         self.root.join("gcps").join(format!("{id}.points"))
     }

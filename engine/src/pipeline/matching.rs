@@ -26,7 +26,7 @@ use super::config::GcpMode;
 use super::context::{Context, FrameGeometry};
 use super::layout::{Frame, FrameState, FrameStatus, StatusFile};
 use super::stages::{
-    ClockOffset, FrameCamera, Orientation, frame_camera, load_photo, matcher, record, up_to_date,
+    ClockOffset, FrameCamera, Orientation, load_photo, matcher, record, up_to_date,
 };
 use crate::camera::fit::{CameraModel, FitOptions, FitReport, Observation, fit_camera};
 use crate::camera::{Camera, Intrinsics};
@@ -37,6 +37,8 @@ use crate::{Error, Result};
 /// A frame after matching.
 struct Matched {
     frame: usize,
+    /// Clock offset the frame's render was made with, seconds.
+    clock_s: f64,
     g: FrameGeometry,
     render_cam: Camera,
     set: MatchSet,
@@ -69,19 +71,30 @@ fn match_one(
     ctx: &Context,
     m: &crate::matcher::Matcher,
     f: &Frame,
-    clock_s: f64,
     o: &Orientation,
-) -> Result<(FrameGeometry, Camera, MatchSet, Vec<Observation>)> {
+) -> Result<(FrameGeometry, Camera, MatchSet, Vec<Observation>, f64)> {
     let exp = &ctx.exp;
-    let g = ctx.geometry(f, clock_s)?;
     let sim = exp.sim_png(&f.id);
-    if !sim.exists() {
+    let sim_cam = exp.sim_camera_json(&f.id);
+    if !sim.exists() || !sim_cam.exists() {
         return Err(Error::no_data(format!(
-            "no render {} (run `issgeo simulate`)",
+            "no render {} or its camera (run `issgeo simulate`)",
             sim.display()
         )));
     }
-    let render_cam = frame_camera(ctx, &g, o);
+    // The frame at the time its render was made (EXIF + offsets + the clock
+    // offset known then): the render's camera is the one that ray-casts.
+    let rec = FrameCamera::load(&sim_cam)?;
+    let mut g = ctx.geometry(f, 0.0)?;
+    let clock_s = (rec.time_utc - g.time_utc)
+        .num_nanoseconds()
+        .map_or(0.0, |n| n as f64 * 1e-9);
+    let (p, v) = ctx.state_at(rec.time_utc, 0.0)?;
+    g.time_utc = rec.time_utc;
+    g.position_ecef_m = p;
+    g.velocity_ecef_m_s = v;
+    let render_cam = rec.camera();
+    let _ = o;
     let photo = load_photo(&g.photo)?;
     let sim_rgb = image::open(&sim)
         .map_err(|e| Error::decode(&sim, e.to_string()))?
@@ -100,6 +113,16 @@ fn match_one(
         ));
     }
     let set = m.match_images(&sim_rgb, &photo)?;
+    if set.matches.is_empty() {
+        return Err(Error::no_data(format!(
+            "0 matches between {} and its render{}",
+            g.photo.display(),
+            set.note
+                .as_deref()
+                .map(|n| format!(" ({n})"))
+                .unwrap_or_default()
+        )));
+    }
     crate::gcp::matches_csv::write_matches_csv(&exp.matches_csv(&f.id), &set.matches, None, None)?;
     let obs = crate::orientation::refine::ground_observations(
         &render_cam,
@@ -109,7 +132,7 @@ fn match_one(
         (1.0, 1.0),
         true,
     );
-    Ok((g, render_cam, set, obs))
+    Ok((g, render_cam, set, obs, clock_s))
 }
 
 /// Fit the frame's camera to its observations, seeded with `start`.
@@ -228,7 +251,6 @@ pub fn match_frames(
     let orient_path = exp.orientation_json();
     let o = Orientation::load(&orient_path)?;
     let clock_path = exp.clock_json();
-    let clock_s = ClockOffset::load_or_zero(&clock_path)?;
     let todo: Vec<usize> = (0..frames.len())
         .filter(|&i| frames[i].photo.is_some() && status.usable(&frames[i].id))
         .collect();
@@ -261,9 +283,10 @@ pub fn match_frames(
     let mut work: Vec<Matched> = Vec::new();
     for &i in &todo {
         let f = &frames[i];
-        match match_one(ctx, &m, f, clock_s, &o) {
-            Ok((g, render_cam, set, obs)) => work.push(Matched {
+        match match_one(ctx, &m, f, &o) {
+            Ok((g, render_cam, set, obs, clock_s)) => work.push(Matched {
                 frame: i,
+                clock_s,
                 g,
                 render_cam,
                 set,
@@ -300,7 +323,7 @@ pub fn match_frames(
             )?;
             extra_dt = rep.clock_offset_s;
             let c = ClockOffset {
-                offset_s: clock_s + rep.clock_offset_s,
+                offset_s: used[0].clock_s + rep.clock_offset_s,
                 sigma_s: rep.sigmas.clock_offset_s.unwrap_or(f64::NAN),
                 frames: used.len(),
                 observations: rep.observation_count,
@@ -332,6 +355,7 @@ pub fn match_frames(
             set: w.set.clone(),
             obs: w.obs.clone(),
             frame: w.frame,
+            clock_s: w.clock_s,
         };
         let fit = fit_frame(ctx, &shifted, &o, &prev, &fit_opts);
         let fit = match fit {

@@ -169,7 +169,7 @@ pub fn simulate(
             if clock_path.exists() {
                 all.push(&clock_path);
             }
-            if !force && up_to_date(&out, &all) {
+            if !force && up_to_date(&out, &all) && exp.sim_camera_json(&f.id).exists() {
                 return Ok(FrameStatus::ok("simulate").with("skipped", 1.0));
             }
             let cam = frame_camera(ctx, &g, &o);
@@ -177,6 +177,10 @@ pub fn simulate(
             if let Some(dir) = out.parent() {
                 std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
             }
+            // The camera that made the render, for the match stage's ray
+            // casting (written first: a render without it is redone).
+            FrameCamera::of_render(&f.id.to_string(), g.time_utc, &cam, &o)
+                .save(&exp.sim_camera_json(&f.id))?;
             r.write_png(&out, 8)?;
             let hit = r.latlon.hit_fraction();
             let mut st = FrameStatus::ok("simulate").with("earth_fraction", hit);
@@ -389,6 +393,30 @@ pub struct FrameCamera {
 }
 
 impl FrameCamera {
+    /// The record of a render's camera (no fit statistics).
+    pub fn of_render(
+        id: &str,
+        time_utc: chrono::DateTime<chrono::Utc>,
+        cam: &Camera,
+        o: &Orientation,
+    ) -> FrameCamera {
+        FrameCamera {
+            frame: id.to_string(),
+            time_utc,
+            position_ecef_m: cam.position_ecef_m.to_array(),
+            rot_cam_to_ecef: cam.rot_cam_to_ecef.to_cols_array(),
+            intrinsics: cam.intrinsics,
+            yaw_deg: o.yaw_deg,
+            pitch_deg: o.pitch_deg,
+            roll_deg: o.roll_deg,
+            focal_scale: o.focal_scale,
+            rms_px: 0.0,
+            median_px: 0.0,
+            inliers: 0,
+            observations: 0,
+        }
+    }
+
     pub fn camera(&self) -> Camera {
         let p = self.position_ecef_m;
         Camera {

@@ -10,6 +10,7 @@ mod info;
 mod match_cmd;
 mod orient;
 mod render;
+mod synth;
 
 use clap::{Parser, Subcommand};
 
@@ -41,6 +42,10 @@ enum Command {
     Orient(orient::OrientArgs),
     /// Synthetic timelapse of an experiment: sim/<id>_sim.png and track.csv.
     Simulate(exp::ExpArgs),
+    /// A synthetic timelapse with known truth, as an experiment folder.
+    Synth(synth::SynthArgs),
+    /// Check-point errors (m) of an experiment's GCPs against its truth, by viewing angle.
+    Eval(synth::EvalArgs),
     /// The documented experiment configuration (--explain), or check one.
     Config(exp::ConfigArgs),
     /// Learned matches (DISK + LightGlue): of an experiment (EXP: matches,
@@ -68,6 +73,8 @@ fn main() -> std::process::ExitCode {
         Command::Orient(a) => orient::run(a),
         Command::Simulate(a) => exp::simulate(&a),
         Command::Config(a) => exp::config(&a),
+        Command::Synth(a) => synth::run(a),
+        Command::Eval(a) => synth::eval(a),
         Command::Match(a) => match_cmd::run(a, cli.jobs.unwrap_or(0)),
         Command::Georef(a) => exp::georef(&a),
     };
