@@ -247,3 +247,114 @@ fn broken_frames_get_a_status_and_the_rest_of_the_timelapse_is_processed() {
         rect5
     );
 }
+
+/// A real photo from the shared data set, end to end: ISS029-E-28787
+/// (2011-10-18 07:21:36 UTC, Nikon D3S at 17 mm, the US Midwest with
+/// Chicago and Lake Michigan under partial cloud and aurora), its TLE from
+/// the shared set (0.3 days away). The rectified GeoTIFF must line up with
+/// the night-lights reference: the log-luminance NCC is clearly positive and
+/// drops when the reference is shifted by 0.5°.
+#[test]
+fn real_photo_from_the_shared_data_lines_up_with_the_night_lights() {
+    let (Some(photo), Some(tle)) = (
+        issgeo_suite::shared_data("iss/eol_small_night_sprites_lightning/ISS029-E-28787.JPG"),
+        issgeo_suite::shared_data("tle/iss_25544_quoted_near_photo_dates.tle"),
+    ) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let exp = dir.path().join("exp");
+    std::fs::create_dir_all(exp.join("raw")).unwrap();
+    std::fs::copy(&photo, exp.join("raw/ISS029-E-28787.JPG")).unwrap();
+    std::fs::write(
+        exp.join("exp.toml"),
+        format!(
+            "[experiment]\nmission = \"ISS029\"\n\n[orbit]\ntle = [\"{}\"]\n\n\
+             [search]\nyaw = {{ min_deg = -90.0, max_deg = 10.0, step_deg = 10.0 }}\n\
+             pitch = {{ min_deg = 40.0, max_deg = 75.0, step_deg = 5.0 }}\n\
+             roll = {{ min_deg = -10.0, max_deg = 10.0, step_deg = 5.0 }}\n\n\
+             [matcher]\nlong_side = 640\n\n[refine]\nrender_long_side = 640\noutlier_px = 4.0\n",
+            tle.display()
+        ),
+    )
+    .unwrap();
+    let e = exp.to_str().unwrap();
+    for stage in ["orient", "simulate", "match", "georef"] {
+        let out = ok(&[stage, e], dir.path());
+        println!("{out}");
+    }
+    let status = json(&exp.join("status.json"));
+    let f = &status["frames"]["ISS029-E-28787"];
+    assert_eq!(f["state"], "ok", "{status}");
+    let ncc = f["metrics"]["ncc_viirs"].as_f64().unwrap();
+
+    // The same NCC from the GeoTIFF, and against a shifted reference.
+    let ds = gdal::Dataset::open(exp.join("geo/ISS029-E-28787_rect.tif")).unwrap();
+    let gt = ds.geo_transform().unwrap();
+    let (w, h) = ds.raster_size();
+    let bands: Vec<Vec<u8>> = (1..=4)
+        .map(|b| {
+            ds.rasterband(b)
+                .unwrap()
+                .read_as::<u8>((0, 0), (w, h), (w, h), None)
+                .unwrap()
+                .data()
+                .to_vec()
+        })
+        .collect();
+    let rgba = image::RgbaImage::from_fn(w as u32, h as u32, |x, y| {
+        let k = y as usize * w + x as usize;
+        image::Rgba([bands[0][k], bands[1][k], bands[2][k], bands[3][k]])
+    });
+    let tex = issgeo::texture::Texture::load(&issgeo_suite::data(
+        "textures/BlackMarble_VIIRS_4096x2048.jpg",
+    ))
+    .unwrap();
+    let grid = issgeo::warp::GeoGrid {
+        lon0_deg: gt[0],
+        lat0_deg: gt[3],
+        dlon_deg: gt[1],
+        dlat_deg: gt[5],
+        width: w as u32,
+        height: h as u32,
+    };
+    let at = |dlon: f64, dlat: f64| {
+        let g = issgeo::warp::GeoGrid {
+            lon0_deg: grid.lon0_deg + dlon,
+            lat0_deg: grid.lat0_deg + dlat,
+            ..grid
+        };
+        issgeo::eval::reference_ncc(&rgba, &issgeo::eval::reference_on_grid(&tex, &g))
+            .unwrap()
+            .ncc
+    };
+    let n0 = at(0.0, 0.0);
+    assert!((n0 - ncc).abs() < 1e-6);
+    println!("log-luminance NCC vs the VIIRS texture: {n0:.3}");
+    // The NCC over reference shifts of up to ±0.6° (≈ 50–65 km) peaks
+    // within one step (0.2°) of no shift.
+    let steps: Vec<f64> = (-3..=3).map(|k| 0.2 * k as f64).collect();
+    let mut best = (f64::MIN, 0.0, 0.0);
+    for &dlat in &steps {
+        let row: Vec<String> = steps
+            .iter()
+            .map(|&dlon| {
+                let v = at(dlon, dlat);
+                if v > best.0 {
+                    best = (v, dlon, dlat);
+                }
+                format!("{v:.3}")
+            })
+            .collect();
+        println!("dlat {dlat:+.1}°: {}", row.join(" "));
+    }
+    println!(
+        "peak {:.3} at dlon {:+.1}° dlat {:+.1}°",
+        best.0, best.1, best.2
+    );
+    assert!(n0 > 0.2, "NCC {n0}");
+    assert!(
+        best.1.abs() <= 0.21 && best.2.abs() <= 0.21,
+        "peak at {best:?}"
+    );
+}

@@ -788,3 +788,192 @@ mod tests {
         assert!(evaluate_frame("x", &gcps, &cam, &spec.earth, &bad).is_err());
     }
 }
+
+/// Agreement of a rectified photo with a night-lights reference on the
+/// same grid: the normalised cross-correlation of log-luminance over the
+/// pixels the photo covers.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct ReferenceNcc {
+    /// NCC in [−1, 1] of log(ε + L) of photo and reference.
+    pub ncc: f64,
+    /// Pixels compared (alpha > 0).
+    pub pixels: usize,
+    /// ε of the logarithm, linear luminance (relative to each image's p99).
+    pub epsilon: f64,
+}
+
+/// sRGB-encoded 8-bit grey of an RGB pixel → linear luminance in [0, 1].
+fn linear_luma(p: &[u8]) -> f64 {
+    let dec = |v: u8| {
+        let c = f64::from(v) / 255.0;
+        if c <= 0.04045 {
+            c / 12.92
+        } else {
+            ((c + 0.055) / 1.055).powf(2.4)
+        }
+    };
+    0.2126 * dec(p[0]) + 0.7152 * dec(p[1]) + 0.0722 * dec(p[2])
+}
+
+/// The reference's linear luminance on `grid` (pixel centres, footprint =
+/// one output pixel north–south); NaN outside ±90° latitude.
+pub fn reference_on_grid(
+    texture: &crate::texture::Texture,
+    grid: &crate::warp::GeoGrid,
+) -> Vec<f32> {
+    use rayon::prelude::*;
+    let (w, h) = (grid.width as usize, grid.height as usize);
+    let footprint = (-grid.dlat_deg).to_radians();
+    let mut out = vec![0.0f32; w * h];
+    out.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
+        for (i, v) in row.iter_mut().enumerate() {
+            let (lon, lat) = grid.pixel_to_lonlat(i as f64 + 0.5, j as f64 + 0.5);
+            *v = if lat.abs() <= 90.0 {
+                texture.sample(lat.to_radians(), lon.to_radians(), footprint)
+            } else {
+                f32::NAN
+            };
+        }
+    });
+    out
+}
+
+fn p99(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let k = ((v.len() - 1) as f64 * 0.99) as usize;
+    v.select_nth_unstable_by(k, f64::total_cmp);
+    v[k]
+}
+
+/// NCC of log-luminance between a rectified RGBA photo and the reference
+/// luminance `reference` on the same grid (see [`reference_on_grid`]).
+/// Each image is scaled by its own 99th percentile first, and
+/// ε = 0.01 (1 % of that) keeps the dark background from dominating.
+/// Errors: different sizes, or fewer than 100 covered pixels.
+pub fn reference_ncc(rgba: &image::RgbaImage, reference: &[f32]) -> Result<ReferenceNcc> {
+    let n = rgba.width() as usize * rgba.height() as usize;
+    if reference.len() != n {
+        return Err(crate::Error::param(
+            "reference",
+            format!("{} values for a {n}-pixel image", reference.len()),
+        ));
+    }
+    let mut a = Vec::new();
+    let mut b = Vec::new();
+    for (p, &r) in rgba.pixels().zip(reference) {
+        if p.0[3] > 0 && r.is_finite() {
+            a.push(linear_luma(&p.0));
+            b.push(f64::from(r.max(0.0)));
+        }
+    }
+    if a.len() < 100 {
+        return Err(crate::Error::no_data(format!(
+            "only {} rectified pixels overlap the reference",
+            a.len()
+        )));
+    }
+    let eps = 0.01;
+    let sa = p99(&mut a.clone()).max(1e-9);
+    let sb = p99(&mut b.clone()).max(1e-9);
+    let la: Vec<f64> = a.iter().map(|v| (eps + v / sa).ln()).collect();
+    let lb: Vec<f64> = b.iter().map(|v| (eps + v / sb).ln()).collect();
+    let m = la.len() as f64;
+    let (ma, mb) = (la.iter().sum::<f64>() / m, lb.iter().sum::<f64>() / m);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in la.iter().zip(&lb) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma) * (x - ma);
+        sbb += (y - mb) * (y - mb);
+    }
+    let ncc = if saa > 0.0 && sbb > 0.0 {
+        sab / (saa * sbb).sqrt()
+    } else {
+        0.0
+    };
+    Ok(ReferenceNcc {
+        ncc,
+        pixels: a.len(),
+        epsilon: eps,
+    })
+}
+
+/// An overlay for the eye: the rectified photo's log-luminance in red and
+/// the reference's in green and blue (cyan), so that lights that line up
+/// look white, the photo alone red, the reference alone cyan.
+pub fn overlay_png(rgba: &image::RgbaImage, reference: &[f32]) -> image::RgbImage {
+    let enc = |v: f64, scale: f64| -> u8 {
+        let l = ((0.01 + v / scale).ln() - 0.01f64.ln()) / ((1.01f64).ln() - 0.01f64.ln());
+        (l.clamp(0.0, 1.0) * 255.0).round() as u8
+    };
+    let mut a: Vec<f64> = rgba
+        .pixels()
+        .filter(|p| p.0[3] > 0)
+        .map(|p| linear_luma(&p.0))
+        .collect();
+    let mut b: Vec<f64> = reference
+        .iter()
+        .filter(|v| v.is_finite())
+        .map(|&v| f64::from(v))
+        .collect();
+    let (sa, sb) = (p99(&mut a).max(1e-9), p99(&mut b).max(1e-9));
+    let w = rgba.width();
+    image::RgbImage::from_fn(w, rgba.height(), |x, y| {
+        let p = rgba.get_pixel(x, y);
+        let r = reference
+            .get((y * w + x) as usize)
+            .copied()
+            .filter(|v| v.is_finite())
+            .map_or(0, |v| enc(f64::from(v), sb));
+        let ph = if p.0[3] > 0 {
+            enc(linear_luma(&p.0), sa)
+        } else {
+            0
+        };
+        image::Rgb([ph, r, r])
+    })
+}
+
+#[cfg(test)]
+mod reference_tests {
+    use super::*;
+
+    #[test]
+    fn ncc_is_one_for_the_reference_itself_and_drops_when_shifted() {
+        let tex = crate::texture::Texture::load(&crate::testing::repo_data(
+            "textures/BlackMarble_VIIRS_4096x2048.jpg",
+        ))
+        .unwrap();
+        // Northern Italy at ~2.2 km per pixel.
+        let grid = crate::warp::GeoGrid {
+            lon0_deg: 6.0,
+            lat0_deg: 47.0,
+            dlon_deg: 0.02,
+            dlat_deg: -0.02,
+            width: 400,
+            height: 250,
+        };
+        let reference = reference_on_grid(&tex, &grid);
+        let as_photo = |shift: u32| {
+            image::RgbaImage::from_fn(grid.width, grid.height, |x, y| {
+                let xs = (x + shift).min(grid.width - 1);
+                let l = reference[(y * grid.width + xs) as usize].max(0.0) as f64;
+                let s =
+                    (crate::render::srgb_encode((l * 4.0).min(1.0) as f32) * 255.0).round() as u8;
+                image::Rgba([s, s, s, 255])
+            })
+        };
+        let same = reference_ncc(&as_photo(0), &reference).unwrap();
+        let shifted = reference_ncc(&as_photo(15), &reference).unwrap();
+        assert!(same.ncc > 0.97, "{same:?}");
+        assert!(shifted.ncc < same.ncc - 0.2, "{shifted:?} vs {same:?}");
+        assert_eq!(same.pixels, 100_000);
+        let ov = overlay_png(&as_photo(0), &reference);
+        assert_eq!(ov.dimensions(), (400, 250));
+        // Transparent photos are refused.
+        let empty = image::RgbaImage::new(grid.width, grid.height);
+        assert!(reference_ncc(&empty, &reference).is_err());
+        assert!(reference_ncc(&as_photo(0), &reference[1..]).is_err());
+    }
+}

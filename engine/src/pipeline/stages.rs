@@ -469,6 +469,7 @@ pub fn georef(
     };
     let dir = exp.geo_dir();
     create_dir(&dir)?;
+    let texture = ctx.texture()?;
     for (index, f) in frames.iter().enumerate() {
         let Some(photo_path) = f.photo.as_ref() else {
             continue;
@@ -504,7 +505,21 @@ pub fn georef(
             let g = crate::georef::georeference(&photo, &gcps, &opts)?;
             let id = f.id.to_string();
             crate::georef::write_outputs(&dir, &id, photo_path, &g, &gcps)?;
+            // Quality: NCC of log-luminance against the night-lights reference.
+            let reference = crate::eval::reference_on_grid(&texture, &g.grid);
+            let ncc = crate::eval::reference_ncc(&g.rgba, &reference)
+                .map(|r| r.ncc)
+                .unwrap_or(f64::NAN);
             if crate::georef::comparison_due(index, gc.compare_every) {
+                let ov = crate::eval::overlay_png(&g.rgba, &reference);
+                let ov_path = dir.join(format!("{id}_overlay.png"));
+                crate::io::write_atomic(&ov_path, |tmp| {
+                    ov.save_with_format(tmp, image::ImageFormat::Png)
+                        .map_err(|e| Error::Io {
+                            path: ov_path.clone(),
+                            source: std::io::Error::other(e.to_string()),
+                        })
+                })?;
                 crate::georef::write_comparison_png(
                     &dir.join(format!("{id}_compare.png")),
                     &photo,
@@ -527,6 +542,7 @@ pub fn georef(
             }
             Ok(FrameStatus::ok("georef")
                 .with("gcps", gcps.len() as f64)
+                .with("ncc_viirs", ncc)
                 .with("gsd_m", g.stats.gsd_m)
                 .with("width_px", g.grid.width as f64)
                 .with("height_px", g.grid.height as f64))
