@@ -203,8 +203,8 @@ fn broken_frames_get_a_status_and_the_rest_of_the_timelapse_is_processed() {
 
     // Broken GCP files: NaN in frame 5, all collinear in frame 1.
     let p5 = exp.join("gcps/ISS999-E-000005.points");
-    let text = std::fs::read_to_string(&p5).unwrap();
-    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let text5 = std::fs::read_to_string(&p5).unwrap();
+    let mut lines: Vec<String> = text5.lines().map(String::from).collect();
     let mut fields: Vec<String> = lines[5].split(',').map(String::from).collect();
     fields[0] = "NaN".into();
     lines[5] = fields.join(",");
@@ -246,6 +246,21 @@ fn broken_frames_get_a_status_and_the_rest_of_the_timelapse_is_processed() {
         std::fs::read(exp.join("geo/ISS999-E-000005_rect.tif")).unwrap(),
         rect5
     );
+
+    // Fewer than 6 GCPs: the first five data rows of frame 5's original file.
+    let mut few = head.join("\n") + "\n";
+    for l in text5.lines().skip(2).take(5) {
+        few.push_str(l);
+        few.push('\n');
+    }
+    std::fs::write(&p5, few).unwrap();
+    ok(&["georef", e, "--force"], dir.path());
+    let status = json(&exp.join("status.json"));
+    let r5 = status["frames"]["ISS999-E-000005"]["reason"]
+        .as_str()
+        .unwrap_or("")
+        .to_string();
+    assert!(r5.contains("too_few_gcps"), "{r5}");
 }
 
 /// A real photo from the shared data set, end to end: ISS029-E-28787

@@ -269,6 +269,18 @@ impl FrameStatus {
     }
 }
 
+/// Order of the stages (for [`StatusFile::usable_for`]).
+pub fn stage_rank(stage: &str) -> u8 {
+    match stage {
+        "discover" => 0,
+        "orient" => 1,
+        "simulate" => 2,
+        "match" => 3,
+        "georef" => 4,
+        _ => 5,
+    }
+}
+
 /// `status.json`: frame ID → status.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StatusFile {
@@ -289,6 +301,21 @@ impl StatusFile {
             .map_err(|e| Error::param("status.json", e.to_string()))?;
         crate::io::write_bytes_atomic(path, text.as_bytes())
     }
+    /// Whether stage `stage` should process a frame: it has no status, is
+    /// ok or low-confidence, or was rejected by this stage or a later one
+    /// (a rerun retries what it refused itself, e.g. after a `.points` file
+    /// was fixed), but not when an earlier stage rejected it or it is missing.
+    pub fn usable_for(&self, id: &FrameId, stage: &str) -> bool {
+        match self.frames.get(&id.to_string()) {
+            None => true,
+            Some(s) => match s.state {
+                FrameState::Ok | FrameState::LowConfidence => true,
+                FrameState::Missing => false,
+                FrameState::Rejected => stage_rank(&s.stage) >= stage_rank(stage),
+            },
+        }
+    }
+
     /// Whether a frame may go on to later stages.
     pub fn usable(&self, id: &FrameId) -> bool {
         self.frames
@@ -395,5 +422,9 @@ mod tests {
         assert_eq!(back, s);
         assert!(!back.usable(&FrameId::parse("ISS067-E-1").unwrap()));
         assert!(back.usable(&FrameId::parse("ISS067-E-2").unwrap()));
+        // A stage retries what it rejected itself, not what an earlier one did.
+        let one = FrameId::parse("ISS067-E-1").unwrap();
+        assert!(back.usable_for(&one, "match") && back.usable_for(&one, "simulate"));
+        assert!(!back.usable_for(&one, "georef"));
     }
 }

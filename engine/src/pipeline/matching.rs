@@ -252,7 +252,7 @@ pub fn match_frames(
     let o = Orientation::load(&orient_path)?;
     let clock_path = exp.clock_json();
     let todo: Vec<usize> = (0..frames.len())
-        .filter(|&i| frames[i].photo.is_some() && status.usable(&frames[i].id))
+        .filter(|&i| frames[i].photo.is_some() && status.usable_for(&frames[i].id, "match"))
         .collect();
     let fresh = |i: usize| {
         let f = &frames[i];

@@ -150,7 +150,7 @@ pub fn simulate(
     let texture = ctx.texture()?;
     let mut track = Vec::new();
     for f in frames.iter().filter(|f| f.photo.is_some()) {
-        if !status.usable(&f.id) && status.frames[&f.id.to_string()].stage == "discover" {
+        if !status.usable_for(&f.id, "simulate") {
             continue;
         }
         let out = exp.sim_png(&f.id);
@@ -474,7 +474,7 @@ pub fn georef(
         let Some(photo_path) = f.photo.as_ref() else {
             continue;
         };
-        if !status.usable(&f.id) {
+        if !status.usable_for(&f.id, "georef") {
             continue;
         }
         let points = exp.points(&f.id);
