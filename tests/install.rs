@@ -169,11 +169,11 @@ fn make_install_then_pkg_config_clients_shared_and_static() {
 }
 
 #[test]
-fn destdir_install_is_staged_and_names_the_final_prefix() {
+fn destdir_install_strip_is_staged_and_names_the_final_prefix() {
     let dir = tempfile::tempdir().unwrap();
     let stage = dir.path().join("stage");
     let prefix = Path::new("/opt/issgeo-test-prefix");
-    make("install", &[("PREFIX", prefix), ("DESTDIR", &stage)]);
+    make("install-strip", &[("PREFIX", prefix), ("DESTDIR", &stage)]);
     assert!(!prefix.exists(), "DESTDIR install wrote to the real prefix");
     let root = stage.join(prefix.strip_prefix("/").unwrap());
     for f in installed_files(&root) {
@@ -186,6 +186,39 @@ fn destdir_install_is_staged_and_names_the_final_prefix() {
     );
     assert!(pc.contains(&format!("Version: {VERSION}\n")), "{pc}");
     assert!(!pc.contains('@'), "unfilled template variable in:\n{pc}");
+    let so = root.join("lib/libissgeo.so");
+    let sections = run_ok(Command::new("readelf").arg("-S").arg(&so), "readelf -S");
+    assert!(
+        !sections.contains(".debug_"),
+        "install-strip left debug sections"
+    );
+    println!(
+        "install-strip: libissgeo.so {:.1} MB, libissgeo.a {:.1} MB",
+        file_size_mb(&so),
+        file_size_mb(&root.join("lib/libissgeo.a"))
+    );
+
+    // The staged files work where they are: pkg-config with the stage as
+    // sysroot, the stripped library still exports the API.
+    let src = repo_root().join("tests/c/install_client.c");
+    let exe = dir.path().join("client_staged");
+    let out = run_ok(
+        Command::new("pkg-config")
+            .args(["--cflags", "--libs", "issgeo"])
+            .env("PKG_CONFIG_PATH", root.join("lib/pkgconfig"))
+            .env("PKG_CONFIG_SYSROOT_DIR", &stage),
+        "pkg-config with a sysroot",
+    );
+    let flags: Vec<String> = out.split_whitespace().map(str::to_string).collect();
+    gcc(&src, &exe, &flags);
+    let out = run_ok(
+        Command::new(&exe)
+            .arg(VERSION)
+            .env("LD_LIBRARY_PATH", root.join("lib")),
+        "client against the staged, stripped library",
+    );
+    assert!(out.contains("install client checks passed"), "{out}");
+
     make("uninstall", &[("PREFIX", prefix), ("DESTDIR", &stage)]);
     for f in installed_files(&root) {
         assert!(!f.exists(), "{} left after uninstall", f.display());
