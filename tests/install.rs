@@ -162,6 +162,46 @@ fn make_install_then_pkg_config_clients_shared_and_static() {
     let out = run_ok(Command::new(&stat).arg(VERSION), "client_static");
     assert!(out.contains("install client checks passed"), "{out}");
 
+    // The Python module, copied away from the repository, finds the
+    // installed library through the system loader, then next to itself.
+    let module_dir = dir.path().join("plugin");
+    std::fs::create_dir(&module_dir).unwrap();
+    std::fs::copy(
+        repo_root().join("examples/python/issgeo.py"),
+        module_dir.join("issgeo.py"),
+    )
+    .unwrap();
+    let probe = "import issgeo\n\
+        maps = [l.split()[-1] for l in open('/proc/self/maps') if 'libissgeo' in l]\n\
+        print(issgeo.library_path, sorted(set(maps))[0], issgeo.version())\n";
+    let python = |extra_env: Option<(&str, &Path)>| {
+        let mut cmd = Command::new(python3());
+        cmd.args(["-B", "-c", probe])
+            .current_dir(&module_dir)
+            .env_remove("ISSGEO_LIB")
+            .env_remove("CARGO_TARGET_DIR");
+        if let Some((k, v)) = extra_env {
+            cmd.env(k, v);
+        }
+        run_ok(&mut cmd, "python3 -c 'import issgeo'")
+    };
+    let installed_so = libdir.join("libissgeo.so").display().to_string();
+    let out = python(Some(("LD_LIBRARY_PATH", &libdir)));
+    assert_eq!(
+        out.split_whitespace().collect::<Vec<_>>(),
+        ["libissgeo.so", installed_so.as_str(), VERSION],
+        "through the loader"
+    );
+    std::os::unix::fs::symlink(libdir.join("libissgeo.so"), module_dir.join("libissgeo.so"))
+        .unwrap();
+    let beside = module_dir.join("libissgeo.so").display().to_string();
+    let out = python(None);
+    assert_eq!(
+        out.split_whitespace().next(),
+        Some(beside.as_str()),
+        "next to the module: {out}"
+    );
+
     make("uninstall", &[("PREFIX", &prefix)]);
     for f in installed_files(&prefix) {
         assert!(!f.exists(), "{} left after uninstall", f.display());

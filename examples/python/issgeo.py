@@ -513,7 +513,6 @@ class Camera(_Handle):
         """Latitude and longitude (degrees) of every pixel centre into
         caller buffers of doubles (rows of ``stride`` doubles; either may be
         None). Off-Earth pixels are NaN."""
-        w, h = self.size
         if lat_deg is None and lon_deg is None:
             need = 0
         else:
