@@ -16,6 +16,8 @@ check gcc           /usr/bin/gcc
 check g++           /usr/bin/g++
 check valgrind      /usr/bin/valgrind
 check python3       /usr/bin/python3
+check make          /usr/bin/make
+check binutils      /usr/bin/nm
 
 if [ ${#need[@]} -gt 0 ]; then
   echo "setup: installing ${need[*]}" >&2
