@@ -137,6 +137,20 @@ typedef struct IssgeoPointing {
   int32_t mode;
 } IssgeoPointing;
 
+// A progress callback with the signature of GDAL's `GDALProgressFunc`:
+// `complete` in [0, 1], a short message (valid during the call only), the
+// caller's `arg`; return non-zero to go on, 0 to cancel.
+typedef int (*IssgeoProgressFunc)(double complete, const char *message, void *arg);
+
+// Frame counts after a run.
+typedef struct IssgeoRunSummary {
+  uint32_t frames;
+  uint32_t ok;
+  uint32_t low_confidence;
+  uint32_t rejected;
+  uint32_t missing;
+} IssgeoRunSummary;
+
 // A ground control point, shaped like GDAL's `GDAL_GCP` (without strings):
 // `pixel`/`line` in the photo (pixel centres at +0.5), `x` = longitude and
 // `y` = latitude in degrees (EPSG:4326), `z` = height in metres (unused by
@@ -266,6 +280,25 @@ int32_t issgeo_ephemeris_state(const struct IssgeoEphemeris *eph,
 // # Safety
 // `eph` must be NULL or a handle from [`issgeo_ephemeris_load`] not yet freed.
 void issgeo_ephemeris_free(struct IssgeoEphemeris *eph);
+
+// Run every stage (orient, simulate, match, georef) of the experiment at
+// `experiment` (its `exp.toml` or the folder holding it), writing the
+// experiment folder's files; frames already done are skipped unless
+// `force` is non-zero. `progress` (may be NULL) is called with the fraction
+// done; when it returns 0 the run stops with `ISSGEO_ERR_CANCELLED`, and
+// every file written so far is complete (outputs are atomic; `status.json`
+// records the frames done). `*summary` (may be NULL) is written on success.
+// Per-frame failures are not errors: they are counted in `rejected` and
+// explained in `status.json`.
+//
+// # Safety
+// `experiment` is a C string; `progress` and `arg` as for GDAL;
+// `summary` NULL or writable.
+int32_t issgeo_pipeline_run(const char *experiment,
+                            int32_t force,
+                            IssgeoProgressFunc progress,
+                            void *arg,
+                            struct IssgeoRunSummary *summary);
 
 // Load an equirectangular (2:1) night-lights texture: JPEG, PNG, EXR or any
 // GDAL raster on a global lon/lat grid. Free with [`issgeo_texture_free`].

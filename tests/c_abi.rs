@@ -190,3 +190,44 @@ fn whole_api_from_c_shared_under_valgrind_and_static() {
     );
     assert!(out.contains("all C API checks passed"), "{out}");
 }
+
+/// The pipeline from C (`issgeo_pipeline_run`): progress, cancellation,
+/// error paths, on a 2-frame synthetic experiment with a known pointing (no
+/// search) so that it stays short. Not under valgrind: the learned matcher
+/// would take many minutes there; the rest of the API is run under valgrind
+/// above.
+#[test]
+fn pipeline_from_c_with_progress_and_cancellation() {
+    let dir = tempfile::tempdir().unwrap();
+    let exp = dir.path().join("exp");
+    let o = issgeo_suite::run_issgeo(
+        &[
+            "synth",
+            exp.to_str().unwrap(),
+            "--frames",
+            "2",
+            "--size",
+            "480x320",
+        ],
+        dir.path(),
+    );
+    assert!(o.success, "{}{}", o.stdout, o.stderr);
+    let cfg = std::fs::read_to_string(exp.join("exp.toml")).unwrap();
+    // One pass (no clock fit) at the true pointing.
+    let cfg = cfg.replace("estimate_clock = true", "estimate_clock = false")
+        + "\n[orientation]\nrefine = false\nyaw_deg = -40.0\npitch_deg = 50.0\nroll_deg = 0.0\n";
+    std::fs::write(exp.join("exp.toml"), cfg).unwrap();
+    let lib = ffi_lib_dir();
+    let exe = dir.path().join("pipeline_run");
+    compile_c(
+        &repo_root().join("tests/c/pipeline_run.c"),
+        &exe,
+        &shared_link(lib),
+    );
+    let out = run_ok(Command::new(&exe).arg(&exp), "pipeline_run");
+    assert!(out.contains("pipeline C API checks passed"), "{out}");
+    assert!(exp.join("geo/ISS999-E-000001_rect.tif").exists());
+    let status: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(exp.join("status.json")).unwrap()).unwrap();
+    assert!(status["frames"]["ISS999-E-000002"].is_object(), "{status}");
+}

@@ -41,6 +41,9 @@ pub enum Error {
     /// The learned models could not be loaded or run.
     #[error("model {}: {message}", path.display())]
     Model { path: PathBuf, message: String },
+    /// The caller's progress callback asked to stop.
+    #[error("cancelled: {message}")]
+    Cancelled { message: String },
 }
 
 /// Library result type.
@@ -81,6 +84,13 @@ impl Error {
     pub fn param(name: impl Into<String>, message: impl Into<String>) -> Self {
         Error::Parameter {
             name: name.into(),
+            message: message.into(),
+        }
+    }
+
+    /// The caller cancelled the operation (`message` says where).
+    pub fn cancelled(message: impl Into<String>) -> Self {
+        Error::Cancelled {
             message: message.into(),
         }
     }

@@ -150,6 +150,22 @@ class Gcp(ctypes.Structure):
     ]
 
 
+class RunSummary(ctypes.Structure):
+    """Frame counts after :func:`run_pipeline` (IssgeoRunSummary)."""
+
+    _fields_ = [
+        ("frames", ctypes.c_uint32),
+        ("ok", ctypes.c_uint32),
+        ("low_confidence", ctypes.c_uint32),
+        ("rejected", ctypes.c_uint32),
+        ("missing", ctypes.c_uint32),
+    ]
+
+
+# GDALProgressFunc: int (*)(double complete, const char *message, void *arg)
+ProgressFunc = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_double, ctypes.c_char_p, ctypes.c_void_p)
+
+
 class _Opaque(ctypes.Structure):
     _fields_ = []
 
@@ -309,6 +325,10 @@ _PROTOTYPES = {
         [ctypes.c_void_p, ctypes.c_int, ctypes.c_int, _c_double_p, _c_double_p, _c_double_p, _c_int_p],
     ),
     "issgeo_tps_free": (None, [ctypes.POINTER(_CTps)]),
+    "issgeo_pipeline_run": (
+        _i32,
+        [ctypes.c_char_p, _i32, ProgressFunc, ctypes.c_void_p, ctypes.POINTER(RunSummary)],
+    ),
 }
 
 for _name, (_res, _args) in _PROTOTYPES.items():
@@ -375,6 +395,33 @@ def set_thread_count(threads):
 def _debug_force_panic():
     """Test hook of the C API: an internal panic, returned as ERR_PANIC."""
     _check(_lib.issgeo_debug_force_panic())
+
+
+def run_pipeline(experiment, force=False, progress=None):
+    """Run every stage of the experiment (its exp.toml or folder).
+
+    ``progress(fraction, message) -> bool`` is called as the run goes; return
+    False to cancel (raises IssgeoError with Status.ERR_CANCELLED; the files
+    written so far are complete). Returns a :class:`RunSummary`; per-frame
+    outcomes are in the experiment's status.json."""
+    errors = []
+
+    def _cb(fraction, message, _arg):
+        if progress is None:
+            return 1
+        try:
+            return 1 if progress(fraction, (message or b"").decode("utf-8", "replace")) else 0
+        except BaseException as e:  # never let a Python exception unwind into C
+            errors.append(e)
+            return 0
+
+    cb = ProgressFunc(_cb)
+    s = RunSummary()
+    status = _lib.issgeo_pipeline_run(_path_bytes(experiment), 1 if force else 0, cb, None, ctypes.byref(s))
+    if errors:
+        raise errors[0]
+    _check(status)
+    return s
 
 
 def photo_intrinsics(photo, sensor_override_mm=None):

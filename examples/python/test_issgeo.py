@@ -255,6 +255,40 @@ class TpsTests(Errors):
             issgeo.Tps(collinear)
 
 
+class PipelineTests(Errors):
+    def test_missing_experiment_and_cancellation(self):
+        import shutil
+        import tempfile
+
+        self.assertStatus(Status.ERR_IO, issgeo.run_pipeline, "/nonexistent/issgeo/exp")
+        with tempfile.TemporaryDirectory() as d:
+            os.mkdir(os.path.join(d, "raw"))
+            shutil.copy(PHOTO, os.path.join(d, "raw", os.path.basename(PHOTO)))
+            with open(os.path.join(d, "exp.toml"), "w") as f:
+                f.write('[experiment]\nmission = "ISS053"\n[orbit]\ntle = ["%s"]\n' % TLE)
+            calls = []
+
+            def stop(fraction, message):
+                calls.append((fraction, message))
+                return False
+
+            e = self.assertStatus(Status.ERR_CANCELLED, issgeo.run_pipeline, d, progress=stop)
+            self.assertIn("cancelled", e.message)
+            self.assertEqual(calls, [(0.0, "orient")])
+            with open(os.path.join(d, "exp.toml"), "w") as f:
+                f.write("[search]\npich = 3\n")
+            e = self.assertStatus(Status.ERR_DECODE, issgeo.run_pipeline, d)
+            self.assertIn("pich", e.message)
+
+            def boom(fraction, message):
+                raise RuntimeError("from the callback")
+
+            with open(os.path.join(d, "exp.toml"), "w") as f:
+                f.write('[experiment]\nmission = "ISS053"\n[orbit]\ntle = ["%s"]\n' % TLE)
+            with self.assertRaises(RuntimeError):
+                issgeo.run_pipeline(d, progress=boom)
+
+
 if __name__ == "__main__":
     result = unittest.main(exit=False, verbosity=2).result
     if result.wasSuccessful():

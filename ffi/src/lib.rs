@@ -19,12 +19,14 @@
 
 mod camera;
 mod orbit;
+mod pipeline;
 mod render;
 mod status;
 mod tps;
 
 pub use camera::*;
 pub use orbit::*;
+pub use pipeline::*;
 pub use render::*;
 pub use status::*;
 pub use tps::*;

@@ -95,6 +95,7 @@ impl From<engine::Error> for Failure {
             E::NoData { .. } => IssgeoStatus::IssgeoErrNoData,
             E::Gdal { .. } => IssgeoStatus::IssgeoErrGdal,
             E::Model { .. } => IssgeoStatus::IssgeoErrModel,
+            E::Cancelled { .. } => IssgeoStatus::IssgeoErrCancelled,
             _ => IssgeoStatus::IssgeoErrInvalidArgument,
         };
         Failure(code, e.to_string())

@@ -244,7 +244,7 @@ pub fn match_frames(
     frames: &[Frame],
     status: &mut StatusFile,
     force: bool,
-    mut progress: impl FnMut(&Frame, &FrameStatus),
+    mut progress: impl FnMut(&Frame, &FrameStatus) -> bool,
 ) -> Result<()> {
     let exp = &ctx.exp;
     let cfg = &exp.config;
@@ -271,7 +271,9 @@ pub fn match_frames(
                 .cloned()
                 .unwrap_or_else(|| FrameStatus::ok("match"))
                 .with("skipped", 1.0);
-            progress(&frames[i], &s);
+            if !progress(&frames[i], &s) {
+                return Err(Error::cancelled("match stopped"));
+            }
         }
         return Ok(());
     }
@@ -294,8 +296,14 @@ pub fn match_frames(
             }),
             Err(e) => {
                 let s = FrameStatus::rejected("match", e.to_string());
-                progress(f, &s);
+                let go_on = progress(f, &s);
                 record(status, f, s);
+                if !go_on {
+                    return Err(Error::cancelled(format!(
+                        "match stopped after frame {}",
+                        f.id
+                    )));
+                }
             }
         }
     }
@@ -380,8 +388,14 @@ pub fn match_frames(
                         reason: Some(format!("camera fit: {e}")),
                         ..s
                     };
-                    progress(f, &s);
+                    let go_on = progress(f, &s);
                     record(status, f, s);
+                    if !go_on {
+                        return Err(Error::cancelled(format!(
+                            "match stopped after frame {}",
+                            f.id
+                        )));
+                    }
                     continue;
                 }
                 None
@@ -414,8 +428,14 @@ pub fn match_frames(
                         ..s
                     },
                 };
-                progress(f, &s);
+                let go_on = progress(f, &s);
                 record(status, f, s);
+                if !go_on {
+                    return Err(Error::cancelled(format!(
+                        "match stopped after frame {}",
+                        f.id
+                    )));
+                }
             }
             GcpMode::Grid => {
                 let (pw, ph) = (w.g.intrinsics.width_px, w.g.intrinsics.height_px);
@@ -436,8 +456,14 @@ pub fn match_frames(
                             reason: Some(e.to_string()),
                             ..s
                         };
-                        progress(f, &s);
+                        let go_on = progress(f, &s);
                         record(status, f, s);
+                        if !go_on {
+                            return Err(Error::cancelled(format!(
+                                "match stopped after frame {}",
+                                f.id
+                            )));
+                        }
                     }
                 }
             }
@@ -465,8 +491,14 @@ pub fn match_frames(
                     ..s
                 },
             };
-            progress(f, &s);
+            let go_on = progress(f, &s);
             record(status, f, s);
+            if !go_on {
+                return Err(Error::cancelled(format!(
+                    "match stopped after frame {}",
+                    f.id
+                )));
+            }
         }
     }
     Ok(())

@@ -11,6 +11,7 @@ pub mod config;
 pub mod context;
 pub mod layout;
 pub mod matching;
+pub mod run;
 pub mod stages;
 
 pub use config::ExperimentConfig;

@@ -141,7 +141,7 @@ pub fn simulate(
     frames: &[Frame],
     status: &mut StatusFile,
     force: bool,
-    mut progress: impl FnMut(&Frame, &FrameStatus),
+    mut progress: impl FnMut(&Frame, &FrameStatus) -> bool,
 ) -> Result<()> {
     let exp = &ctx.exp;
     let orient_path = exp.orientation_json();
@@ -194,8 +194,14 @@ pub fn simulate(
             Ok(st)
         })()
         .unwrap_or_else(|e| FrameStatus::rejected("simulate", e.to_string()));
-        progress(f, &s);
+        let go_on = progress(f, &s);
         record(status, f, s);
+        if !go_on {
+            return Err(Error::cancelled(format!(
+                "simulate stopped after frame {}",
+                f.id
+            )));
+        }
     }
     if !track.is_empty() {
         write_track_csv(&exp.track_csv(), &track)?;
@@ -453,7 +459,7 @@ pub fn georef(
     frames: &[Frame],
     status: &mut StatusFile,
     force: bool,
-    mut progress: impl FnMut(&Frame, &FrameStatus),
+    mut progress: impl FnMut(&Frame, &FrameStatus) -> bool,
 ) -> Result<()> {
     let exp = &ctx.exp;
     let gc = &exp.config.georef;
@@ -555,8 +561,14 @@ pub fn georef(
                 s.metrics.entry(k.clone()).or_insert(*v);
             }
         }
-        progress(f, &s);
+        let go_on = progress(f, &s);
         record(status, f, s);
+        if !go_on {
+            return Err(Error::cancelled(format!(
+                "georef stopped after frame {}",
+                f.id
+            )));
+        }
     }
     Ok(())
 }

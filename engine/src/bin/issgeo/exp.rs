@@ -114,7 +114,10 @@ pub fn orient(a: &ExpArgs) -> Result<()> {
 pub fn simulate(a: &ExpArgs) -> Result<()> {
     let (ctx, frames, mut status) = open(a)?;
     stages::mark_missing(&mut status, &frames);
-    stages::simulate(&ctx, &frames, &mut status, a.force, print_status)?;
+    stages::simulate(&ctx, &frames, &mut status, a.force, |f, s| {
+        print_status(f, s);
+        true
+    })?;
     status.save(&ctx.exp.status_json())?;
     println!("wrote           {}", ctx.exp.track_csv().display());
     Ok(())
@@ -146,7 +149,10 @@ pub fn match_frames(a: &ExpArgs) -> Result<()> {
     let (ctx, frames, mut status) = open(a)?;
     stages::mark_missing(&mut status, &frames);
     let r =
-        issgeo::pipeline::matching::match_frames(&ctx, &frames, &mut status, a.force, print_status);
+        issgeo::pipeline::matching::match_frames(&ctx, &frames, &mut status, a.force, |f, s| {
+            print_status(f, s);
+            true
+        });
     status.save(&ctx.exp.status_json())?;
     r?;
     if let Ok(c) = std::fs::read_to_string(ctx.exp.clock_json()) {
@@ -164,7 +170,10 @@ pub fn match_frames(a: &ExpArgs) -> Result<()> {
 pub fn georef(a: &ExpArgs) -> Result<()> {
     let (ctx, frames, mut status) = open(a)?;
     stages::mark_missing(&mut status, &frames);
-    let r = stages::georef(&ctx, &frames, &mut status, a.force, print_status);
+    let r = stages::georef(&ctx, &frames, &mut status, a.force, |f, s| {
+        print_status(f, s);
+        true
+    });
     status.save(&ctx.exp.status_json())?;
     r?;
     summary(&status, &frames);
@@ -187,4 +196,30 @@ pub fn summary(status: &StatusFile, frames: &[Frame]) {
         "frames          {} ok, {} low-confidence, {} rejected, {} missing",
         n[0], n[1], n[2], n[3]
     );
+}
+
+/// `issgeo run EXP`: every stage in order.
+pub fn run_all(a: &ExpArgs) -> Result<()> {
+    if a.frames.is_some() {
+        anyhow::bail!("--frames is not supported by `run` yet; run the stages one by one");
+    }
+    let t = std::time::Instant::now();
+    let mut last = String::new();
+    let s = issgeo::pipeline::run::run(&a.exp, a.force, &mut |frac, msg| {
+        let stage = msg.split_whitespace().next().unwrap_or("").to_string();
+        if stage != last {
+            println!("[{:5.1}%] {msg}", 100.0 * frac);
+            last = stage;
+        }
+        true
+    })?;
+    println!(
+        "frames          {} ok, {} low-confidence, {} rejected, {} missing, in {:.1} s (status.json)",
+        s.ok,
+        s.low_confidence,
+        s.rejected,
+        s.missing,
+        t.elapsed().as_secs_f64()
+    );
+    Ok(())
 }

@@ -53,6 +53,8 @@ enum Command {
     Match(match_cmd::MatchArgs),
     /// First georeferencing of an experiment: geo/<id>_rect.tif, .vrt, pixel mapping.
     Georef(exp::ExpArgs),
+    /// Every stage of an experiment in order (orient, simulate, match, georef).
+    Run(exp::ExpArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -77,6 +79,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(a) => synth::eval(a),
         Command::Match(a) => match_cmd::run(a, cli.jobs.unwrap_or(0)),
         Command::Georef(a) => exp::georef(&a),
+        Command::Run(a) => exp::run_all(&a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
