@@ -137,20 +137,6 @@ typedef struct IssgeoPointing {
   int32_t mode;
 } IssgeoPointing;
 
-// A progress callback with the signature of GDAL's `GDALProgressFunc`:
-// `complete` in [0, 1], a short message (valid during the call only), the
-// caller's `arg`; return non-zero to go on, 0 to cancel.
-typedef int (*IssgeoProgressFunc)(double complete, const char *message, void *arg);
-
-// Frame counts after a run.
-typedef struct IssgeoRunSummary {
-  uint32_t frames;
-  uint32_t ok;
-  uint32_t low_confidence;
-  uint32_t rejected;
-  uint32_t missing;
-} IssgeoRunSummary;
-
 // A ground control point, shaped like GDAL's `GDAL_GCP` (without strings):
 // `pixel`/`line` in the photo (pixel centres at +0.5), `x` = longitude and
 // `y` = latitude in degrees (EPSG:4326), `z` = height in metres (unused by
@@ -164,6 +150,20 @@ typedef struct IssgeoGcp {
   double y;
   double z;
 } IssgeoGcp;
+
+// A progress callback with the signature of GDAL's `GDALProgressFunc`:
+// `complete` in [0, 1], a short message (valid during the call only), the
+// caller's `arg`; return non-zero to go on, 0 to cancel.
+typedef int (*IssgeoProgressFunc)(double complete, const char *message, void *arg);
+
+// Frame counts after a run.
+typedef struct IssgeoRunSummary {
+  uint32_t frames;
+  uint32_t ok;
+  uint32_t low_confidence;
+  uint32_t rejected;
+  uint32_t missing;
+} IssgeoRunSummary;
 
 #ifdef __cplusplus
 extern "C" {
@@ -244,6 +244,45 @@ int32_t issgeo_camera_ground_to_pixel(const struct IssgeoCamera *cam,
                                       double lon_deg,
                                       double *px,
                                       double *py);
+
+// Match the photo at `photo` (JPEG) to the synthetic view of `camera` over
+// `texture` with the learned matcher (DISK + LightGlue; models from
+// `models_dir`, or the default search when NULL), and turn the matcher's
+// RANSAC inliers into GCPs: `pixel`/`line` in the photo, `x`/`y` =
+// lon/lat (degrees) where the matched render pixel's ray meets the Earth,
+// `z` = 0, `id` = the match's index. `camera`'s intrinsics must have the
+// photo's size (from `issgeo_photo_intrinsics`).
+//
+// `*count` is always set to the number of GCPs found (on success, or with
+// `ISSGEO_ERR_BUFFER_TOO_SMALL` when `capacity` is less, so the caller can
+// retry); `out` receives them only when they fit. Zero matches is not an
+// error (count 0). `out` may be NULL when `capacity` is 0.
+//
+// # Safety
+// `camera`, `texture` live handles; `photo` (and `models_dir` if not NULL)
+// C strings; `out` holds `capacity` elements; `count` writable.
+int32_t issgeo_match_gcps(const struct IssgeoCamera *camera,
+                          const struct IssgeoTexture *texture,
+                          const char *photo,
+                          const char *models_dir,
+                          struct IssgeoGcp *out,
+                          size_t capacity,
+                          size_t *count);
+
+// Georeference the photo at `photo` with `count` GCPs (TPS with
+// regularisation `lambda`, 0 = interpolating; bilinear) into an RGB + alpha
+// GeoTIFF at `out_tif` in EPSG:4326 at the photo's ground resolution,
+// written atomically. The paper's checks apply (≥ 6 GCPs, span < 60°,
+// not collinear, output ≤ 50,000 px a side): a failing check is
+// `ISSGEO_ERR_INVALID_ARGUMENT` (or `ISSGEO_ERR_LIMITS`) with the reason.
+//
+// # Safety
+// `photo`, `out_tif` C strings; `gcps` holds `count` elements.
+int32_t issgeo_georef_write(const char *photo,
+                            const struct IssgeoGcp *gcps,
+                            size_t count,
+                            double lambda,
+                            const char *out_tif);
 
 // Load TLE (2- or 3-line) or CelesTrak OMM JSON files or folders.
 //

@@ -155,10 +155,27 @@ fn whole_api_from_c_shared_under_valgrind_and_static() {
     let dir = tempfile::tempdir().unwrap();
     let tex = small_texture(dir.path());
     let src = repo_root().join("tests/c/api_smoke.c");
+    // A minimal experiment for the pipeline's cancellation path.
+    let exp = dir.path().join("exp");
+    std::fs::create_dir_all(exp.join("raw")).unwrap();
+    std::fs::copy(
+        data("photos/ISS053-E-13244.JPG"),
+        exp.join("raw/ISS053-E-13244.JPG"),
+    )
+    .unwrap();
+    std::fs::write(
+        exp.join("exp.toml"),
+        format!(
+            "[experiment]\nmission = \"ISS053\"\n[orbit]\ntle = [\"{}\"]\n",
+            data("tle").display()
+        ),
+    )
+    .unwrap();
     let args = [
         data("tle").display().to_string(),
         data("photos/ISS053-E-13244.JPG").display().to_string(),
         tex.display().to_string(),
+        exp.display().to_string(),
     ];
 
     let stat = dir.path().join("api_static");

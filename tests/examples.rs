@@ -126,3 +126,103 @@ fn gdal_plugin_example_warps_through_the_issgeo_transformer() {
     );
     assert!(mean < 2.0 && worst < 25.0, "mean {mean}, worst {worst}");
 }
+
+/// `examples/georef_photo.c`: one synthetic "photo" (EXIF, JPEG, blur,
+/// noise; `issgeo synth`) georeferenced from C with libissgeo alone; the
+/// GeoTIFF lines up with the night-lights texture it was made from.
+#[test]
+fn c_example_georeferences_one_photo_into_a_geotiff() {
+    let dir = tempfile::tempdir().unwrap();
+    let exe = dir.path().join("georef_photo");
+    let lib = ffi_lib_dir();
+    let mut cc = Command::new("gcc");
+    cc.args(["-std=c99", "-Wall", "-Wextra", "-Werror", "-O1"])
+        .arg("-I")
+        .arg(repo_root().join("include"))
+        .arg(repo_root().join("examples/georef_photo.c"))
+        .arg("-o")
+        .arg(&exe)
+        .arg(format!("-L{}", lib.display()))
+        .arg("-l:libissgeo.so")
+        .arg(format!("-Wl,-rpath,{}", lib.display()))
+        .arg("-lm");
+    run(&mut cc, "gcc examples/georef_photo.c");
+    let exp = dir.path().join("exp");
+    let o = issgeo_suite::run_issgeo(
+        &[
+            "synth",
+            exp.to_str().unwrap(),
+            "--frames",
+            "1",
+            "--size",
+            "960x640",
+        ],
+        dir.path(),
+    );
+    assert!(o.success, "{}{}", o.stdout, o.stderr);
+    let photo = exp.join("raw/ISS999-E-000001.JPG");
+    let tex = repo_root().join("data/textures/BlackMarble_VIIRS_4096x2048.jpg");
+    let out = dir.path().join("rect.tif");
+    let text = run(
+        Command::new(&exe)
+            .arg(&photo)
+            .arg(repo_root().join("data/tle"))
+            .arg(&tex)
+            .args(["-40", "50", "0"])
+            .arg(&out),
+        "georef_photo",
+    );
+    println!("{text}");
+    let n: usize = text
+        .split_whitespace()
+        .next()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    assert!(n >= 100, "{text}");
+    let ds = Dataset::open(&out).unwrap();
+    assert_eq!(ds.spatial_ref().unwrap().auth_code().unwrap(), 4326);
+    let gt = ds.geo_transform().unwrap();
+    let (w, h) = ds.raster_size();
+    let bands: Vec<Vec<u8>> = (1..=4)
+        .map(|b| {
+            ds.rasterband(b)
+                .unwrap()
+                .read_as::<u8>((0, 0), (w, h), (w, h), None)
+                .unwrap()
+                .data()
+                .to_vec()
+        })
+        .collect();
+    let rgba = image::RgbaImage::from_fn(w as u32, h as u32, |x, y| {
+        let k = y as usize * w + x as usize;
+        image::Rgba([bands[0][k], bands[1][k], bands[2][k], bands[3][k]])
+    });
+    let grid = issgeo::warp::GeoGrid {
+        lon0_deg: gt[0],
+        lat0_deg: gt[3],
+        dlon_deg: gt[1],
+        dlat_deg: gt[5],
+        width: w as u32,
+        height: h as u32,
+    };
+    let texture = issgeo::texture::Texture::load(&tex).unwrap();
+    let ncc = issgeo::eval::reference_ncc(&rgba, &issgeo::eval::reference_on_grid(&texture, &grid))
+        .unwrap();
+    println!(
+        "NCC of the C-georeferenced photo vs the texture: {:.3} over {} px",
+        ncc.ncc, ncc.pixels
+    );
+    assert!(ncc.ncc > 0.5, "{ncc:?}");
+    // Bad input from C: a missing photo is an error naming it, no output.
+    let o = Command::new(&exe)
+        .arg(dir.path().join("missing.JPG"))
+        .arg(repo_root().join("data/tle"))
+        .arg(&tex)
+        .args(["-40", "50", "0"])
+        .arg(dir.path().join("none.tif"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("missing.JPG"));
+    assert!(!dir.path().join("none.tif").exists());
+}

@@ -325,6 +325,22 @@ _PROTOTYPES = {
         [ctypes.c_void_p, ctypes.c_int, ctypes.c_int, _c_double_p, _c_double_p, _c_double_p, _c_int_p],
     ),
     "issgeo_tps_free": (None, [ctypes.POINTER(_CTps)]),
+    "issgeo_match_gcps": (
+        _i32,
+        [
+            ctypes.POINTER(_CCamera),
+            ctypes.POINTER(_CTexture),
+            ctypes.c_char_p,
+            ctypes.c_char_p,
+            ctypes.POINTER(Gcp),
+            _size,
+            ctypes.POINTER(_size),
+        ],
+    ),
+    "issgeo_georef_write": (
+        _i32,
+        [ctypes.c_char_p, ctypes.POINTER(Gcp), _size, ctypes.c_double, ctypes.c_char_p],
+    ),
     "issgeo_pipeline_run": (
         _i32,
         [ctypes.c_char_p, _i32, ProgressFunc, ctypes.c_void_p, ctypes.POINTER(RunSummary)],
@@ -395,6 +411,31 @@ def set_thread_count(threads):
 def _debug_force_panic():
     """Test hook of the C API: an internal panic, returned as ERR_PANIC."""
     _check(_lib.issgeo_debug_force_panic())
+
+
+def match_gcps(camera, texture, photo, models_dir=None, capacity=2048):
+    """GCPs from matching ``photo`` to the synthetic view of ``camera`` over
+    ``texture`` (the matcher's inliers, ray-cast): a list of :class:`Gcp`."""
+    n = _size()
+    md = None if models_dir is None else _path_bytes(models_dir)
+    arr = (Gcp * capacity)()
+    st = _lib.issgeo_match_gcps(camera._live(), texture._live(), _path_bytes(photo), md, arr, capacity, ctypes.byref(n))
+    if st == Status.ERR_BUFFER_TOO_SMALL:
+        capacity = n.value
+        arr = (Gcp * capacity)()
+        st = _lib.issgeo_match_gcps(camera._live(), texture._live(), _path_bytes(photo), md, arr, capacity, ctypes.byref(n))
+    _check(st)
+    return [arr[i] for i in range(n.value)]
+
+
+def georef_write(photo, gcps, out_tif, lambda_=0.0):
+    """Warp ``photo`` through a TPS on ``gcps`` ((pixel, line, lon, lat)
+    tuples or :class:`Gcp`) into an EPSG:4326 RGBA GeoTIFF ``out_tif``."""
+    items = list(gcps)
+    arr = (Gcp * max(len(items), 1))()
+    for i, g in enumerate(items):
+        arr[i] = g if isinstance(g, Gcp) else Gcp(i, float(g[0]), float(g[1]), float(g[2]), float(g[3]), 0.0)
+    _check(_lib.issgeo_georef_write(_path_bytes(photo), arr, len(items), float(lambda_), _path_bytes(out_tif)))
 
 
 def run_pipeline(experiment, force=False, progress=None):

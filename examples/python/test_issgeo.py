@@ -255,6 +255,19 @@ class TpsTests(Errors):
             issgeo.Tps(collinear)
 
 
+class GeorefTests(Errors):
+    def test_georef_write_refuses_too_few_gcps(self):
+        e = self.assertStatus(
+            Status.ERR_INVALID_ARGUMENT,
+            issgeo.georef_write,
+            PHOTO,
+            [(10.0, 20.0, 5.0, 40.0), (110.0, 70.0, 6.0, 40.5), (210.0, 20.0, 7.0, 41.0)],
+            "/tmp/issgeo_py_never.tif",
+        )
+        self.assertIn("too_few_gcps", e.message)
+        self.assertFalse(os.path.exists("/tmp/issgeo_py_never.tif"))
+
+
 class PipelineTests(Errors):
     def test_missing_experiment_and_cancellation(self):
         import shutil

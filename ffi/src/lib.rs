@@ -18,6 +18,7 @@
 #![warn(clippy::undocumented_unsafe_blocks)]
 
 mod camera;
+mod georef;
 mod orbit;
 mod pipeline;
 mod render;
@@ -25,6 +26,7 @@ mod status;
 mod tps;
 
 pub use camera::*;
+pub use georef::*;
 pub use orbit::*;
 pub use pipeline::*;
 pub use render::*;

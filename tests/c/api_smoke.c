@@ -19,12 +19,19 @@ static int failures = 0;
         }                                                  \
     } while (0)
 
+static int stop_at_once(double complete, const char *message, void *arg) {
+    (void)complete;
+    (void)message;
+    (void)arg;
+    return 0;
+}
+
 int main(int argc, char **argv) {
-    if (argc != 4) {
-        fprintf(stderr, "usage: %s TLE_DIR PHOTO TEXTURE\n", argv[0]);
+    if (argc != 5) {
+        fprintf(stderr, "usage: %s TLE_DIR PHOTO TEXTURE EXPERIMENT_DIR\n", argv[0]);
         return 2;
     }
-    const char *tle_dir = argv[1], *photo = argv[2], *texture_path = argv[3];
+    const char *tle_dir = argv[1], *photo = argv[2], *texture_path = argv[3], *exp_dir = argv[4];
 
     CHECK(strlen(issgeo_version()) > 0, "version");
     CHECK(strcmp(issgeo_status_string(ISSGEO_OK), "ISSGEO_OK") == 0, "status string");
@@ -177,6 +184,49 @@ int main(int argc, char **argv) {
         CHECK(issgeo_tps_gdal_transform(tps, 1, 3, gx, gy, NULL, ok) == 1, "z may be NULL");
         issgeo_tps_free(tps);
         issgeo_tps_free(NULL);
+    }
+
+    /* Matching and georeferencing: the error paths (the matcher itself runs
+     * in tests/examples.rs, too slow for valgrind). */
+    {
+        IssgeoGcp g[8];
+        size_t n = 777;
+        CHECK(issgeo_match_gcps(NULL, tex, photo, NULL, g, 8, &n) == ISSGEO_ERR_NULL_POINTER, "match NULL camera");
+        CHECK(issgeo_match_gcps(cam, NULL, photo, NULL, g, 8, &n) == ISSGEO_ERR_NULL_POINTER, "match NULL texture");
+        CHECK(issgeo_match_gcps(cam, tex, photo, NULL, NULL, 8, &n) == ISSGEO_ERR_NULL_POINTER, "match NULL out");
+        CHECK(issgeo_match_gcps(cam, tex, NULL, NULL, g, 8, &n) == ISSGEO_ERR_NULL_POINTER, "match NULL photo");
+        CHECK(issgeo_match_gcps(cam, tex, "/nonexistent/p.jpg", NULL, g, 8, &n) == ISSGEO_ERR_IO, "match missing photo");
+        CHECK(strstr(issgeo_last_error_message(), "/nonexistent/p.jpg") != NULL, "message names the photo");
+        CHECK(issgeo_match_gcps(cam, tex, tle_dir, NULL, g, 8, &n) != ISSGEO_OK, "a folder is not a photo");
+        CHECK(n == 777, "count untouched before matching");
+        for (int i = 0; i < 3; i++) {
+            g[i].id = i;
+            g[i].pixel = 10.0 + 100.0 * i;
+            g[i].line = 20.0 + 50.0 * (i % 2);
+            g[i].x = 5.0 + i;
+            g[i].y = 40.0 + 0.5 * i;
+            g[i].z = 0.0;
+        }
+        CHECK(issgeo_georef_write(photo, g, 3, 0.0, "/tmp/issgeo_never.tif") == ISSGEO_ERR_INVALID_ARGUMENT,
+              "3 GCPs are too few");
+        CHECK(strstr(issgeo_last_error_message(), "too_few_gcps") != NULL, "reason code in the message");
+        CHECK(issgeo_georef_write(photo, NULL, 3, 0.0, "/tmp/issgeo_never.tif") == ISSGEO_ERR_NULL_POINTER, "NULL gcps");
+        CHECK(issgeo_georef_write(NULL, g, 3, 0.0, "/tmp/issgeo_never.tif") == ISSGEO_ERR_NULL_POINTER, "NULL photo");
+        CHECK(issgeo_georef_write(photo, g, 3, 0.0, NULL) == ISSGEO_ERR_NULL_POINTER, "NULL output");
+        FILE *never = fopen("/tmp/issgeo_never.tif", "rb");
+        CHECK(never == NULL, "no output written on failure");
+        if (never) fclose(never);
+    }
+
+    /* The pipeline: error paths and a cancel at the first report. */
+    {
+        IssgeoRunSummary rs = {5, 5, 5, 5, 5};
+        CHECK(issgeo_pipeline_run(NULL, 0, NULL, NULL, &rs) == ISSGEO_ERR_NULL_POINTER, "run NULL");
+        CHECK(issgeo_pipeline_run("/nonexistent/issgeo/exp", 0, NULL, NULL, &rs) == ISSGEO_ERR_IO, "run missing");
+        CHECK(issgeo_pipeline_run(bad_utf8[0], 0, NULL, NULL, &rs) == ISSGEO_ERR_UTF8, "run bad UTF-8");
+        CHECK(issgeo_pipeline_run(exp_dir, 0, stop_at_once, NULL, &rs) == ISSGEO_ERR_CANCELLED, "run cancelled");
+        CHECK(strstr(issgeo_last_error_message(), "cancelled") != NULL, "cancel message");
+        CHECK(rs.frames == 5, "summary untouched");
     }
 
     /* No panic reaches C. */
