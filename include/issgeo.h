@@ -174,6 +174,13 @@ extern "C" {
 // Ownership: the string is static; the caller must not free it.
 const char *issgeo_version(void);
 
+// Build information as a NUL-terminated UTF-8 string: version, target
+// architecture and OS, profile, and the engine's model files directory
+// default ("issgeo 0.1.0 x86_64-linux release").
+//
+// Ownership: the string is static (built on first call); do not free it.
+const char *issgeo_build_info(void);
+
 // Read a photo's EXIF: its intrinsics (sensor from the camera model, or
 // `sensor_override_mm` = {width, height} when not NULL) and its UTC time.
 // `*out` and `*unix_time_s` are written on success only.

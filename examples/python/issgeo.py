@@ -253,6 +253,7 @@ _size = ctypes.c_size_t
 # Every function of include/issgeo.h: name -> (restype, argtypes).
 _PROTOTYPES = {
     "issgeo_version": (ctypes.c_char_p, []),
+    "issgeo_build_info": (ctypes.c_char_p, []),
     "issgeo_photo_intrinsics": (
         _i32,
         [ctypes.c_char_p, _c_double_p, ctypes.POINTER(Intrinsics), _c_double_p],
@@ -396,6 +397,11 @@ def _double_view(buf, count, name):
 def version():
     """The library version ("0.1.0")."""
     return _lib.issgeo_version().decode("utf-8")
+
+
+def build_info():
+    """Version, target and profile of the loaded library."""
+    return _lib.issgeo_build_info().decode("utf-8")
 
 
 def status_string(status):

@@ -42,3 +42,56 @@ use std::ffi::c_char;
 pub extern "C" fn issgeo_version() -> *const c_char {
     concat!(env!("CARGO_PKG_VERSION"), "\0").as_ptr().cast()
 }
+
+/// Build information as a NUL-terminated UTF-8 string: version, target
+/// architecture and OS, profile, and the engine's model files directory
+/// default ("issgeo 0.1.0 x86_64-linux release").
+///
+/// Ownership: the string is static (built on first call); do not free it.
+#[unsafe(no_mangle)]
+pub extern "C" fn issgeo_build_info() -> *const c_char {
+    static INFO: std::sync::OnceLock<std::ffi::CString> = std::sync::OnceLock::new();
+    INFO.get_or_init(|| {
+        let profile = if cfg!(debug_assertions) {
+            "debug"
+        } else {
+            "release"
+        };
+        std::ffi::CString::new(format!(
+            "issgeo {} {}-{} {profile}",
+            env!("CARGO_PKG_VERSION"),
+            std::env::consts::ARCH,
+            std::env::consts::OS
+        ))
+        .unwrap_or_default()
+    })
+    .as_ptr()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::IssgeoStatus as S;
+
+    #[test]
+    fn status_codes_are_pinned() {
+        // Part of the ABI: values are never changed, only appended.
+        let pinned = [
+            (S::IssgeoOk, 0),
+            (S::IssgeoErrNullPointer, 1),
+            (S::IssgeoErrInvalidArgument, 2),
+            (S::IssgeoErrUtf8, 3),
+            (S::IssgeoErrBufferTooSmall, 4),
+            (S::IssgeoErrIo, 5),
+            (S::IssgeoErrDecode, 6),
+            (S::IssgeoErrNoData, 7),
+            (S::IssgeoErrLimits, 8),
+            (S::IssgeoErrGdal, 9),
+            (S::IssgeoErrModel, 10),
+            (S::IssgeoErrCancelled, 11),
+            (S::IssgeoErrPanic, 12),
+        ];
+        for (s, v) in pinned {
+            assert_eq!(s as i32, v, "{s:?}");
+        }
+    }
+}

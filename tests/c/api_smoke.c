@@ -34,6 +34,14 @@ int main(int argc, char **argv) {
     const char *tle_dir = argv[1], *photo = argv[2], *texture_path = argv[3], *exp_dir = argv[4];
 
     CHECK(strlen(issgeo_version()) > 0, "version");
+    CHECK(strstr(issgeo_build_info(), issgeo_version()) != NULL, "build info has the version: %s", issgeo_build_info());
+    /* The status codes are part of the ABI: their values never change. */
+    CHECK(ISSGEO_OK == 0 && ISSGEO_ERR_NULL_POINTER == 1 && ISSGEO_ERR_INVALID_ARGUMENT == 2 &&
+              ISSGEO_ERR_UTF8 == 3 && ISSGEO_ERR_BUFFER_TOO_SMALL == 4 && ISSGEO_ERR_IO == 5 &&
+              ISSGEO_ERR_DECODE == 6 && ISSGEO_ERR_NO_DATA == 7 && ISSGEO_ERR_LIMITS == 8 &&
+              ISSGEO_ERR_GDAL == 9 && ISSGEO_ERR_MODEL == 10 && ISSGEO_ERR_CANCELLED == 11 &&
+              ISSGEO_ERR_PANIC == 12,
+          "status codes pinned");
     CHECK(strcmp(issgeo_status_string(ISSGEO_OK), "ISSGEO_OK") == 0, "status string");
     CHECK(strcmp(issgeo_status_string(ISSGEO_ERR_PANIC), "ISSGEO_ERR_PANIC") == 0, "status string");
     CHECK(strcmp(issgeo_status_string(-7), "unknown status") == 0, "unknown status");
