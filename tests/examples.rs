@@ -181,30 +181,7 @@ fn c_example_georeferences_one_photo_into_a_geotiff() {
     assert!(n >= 100, "{text}");
     let ds = Dataset::open(&out).unwrap();
     assert_eq!(ds.spatial_ref().unwrap().auth_code().unwrap(), 4326);
-    let gt = ds.geo_transform().unwrap();
-    let (w, h) = ds.raster_size();
-    let bands: Vec<Vec<u8>> = (1..=4)
-        .map(|b| {
-            ds.rasterband(b)
-                .unwrap()
-                .read_as::<u8>((0, 0), (w, h), (w, h), None)
-                .unwrap()
-                .data()
-                .to_vec()
-        })
-        .collect();
-    let rgba = image::RgbaImage::from_fn(w as u32, h as u32, |x, y| {
-        let k = y as usize * w + x as usize;
-        image::Rgba([bands[0][k], bands[1][k], bands[2][k], bands[3][k]])
-    });
-    let grid = issgeo::warp::GeoGrid {
-        lon0_deg: gt[0],
-        lat0_deg: gt[3],
-        dlon_deg: gt[1],
-        dlat_deg: gt[5],
-        width: w as u32,
-        height: h as u32,
-    };
+    let (rgba, grid) = issgeo_suite::read_rgba_geotiff(&out);
     let texture = issgeo::texture::Texture::load(&tex).unwrap();
     let ncc = issgeo::eval::reference_ncc(&rgba, &issgeo::eval::reference_on_grid(&texture, &grid))
         .unwrap();

@@ -304,35 +304,11 @@ fn real_photo_from_the_shared_data_lines_up_with_the_night_lights() {
     let ncc = f["metrics"]["ncc_viirs"].as_f64().unwrap();
 
     // The same NCC from the GeoTIFF, and against a shifted reference.
-    let ds = gdal::Dataset::open(exp.join("geo/ISS029-E-28787_rect.tif")).unwrap();
-    let gt = ds.geo_transform().unwrap();
-    let (w, h) = ds.raster_size();
-    let bands: Vec<Vec<u8>> = (1..=4)
-        .map(|b| {
-            ds.rasterband(b)
-                .unwrap()
-                .read_as::<u8>((0, 0), (w, h), (w, h), None)
-                .unwrap()
-                .data()
-                .to_vec()
-        })
-        .collect();
-    let rgba = image::RgbaImage::from_fn(w as u32, h as u32, |x, y| {
-        let k = y as usize * w + x as usize;
-        image::Rgba([bands[0][k], bands[1][k], bands[2][k], bands[3][k]])
-    });
+    let (rgba, grid) = issgeo_suite::read_rgba_geotiff(&exp.join("geo/ISS029-E-28787_rect.tif"));
     let tex = issgeo::texture::Texture::load(&issgeo_suite::data(
         "textures/BlackMarble_VIIRS_4096x2048.jpg",
     ))
     .unwrap();
-    let grid = issgeo::warp::GeoGrid {
-        lon0_deg: gt[0],
-        lat0_deg: gt[3],
-        dlon_deg: gt[1],
-        dlat_deg: gt[5],
-        width: w as u32,
-        height: h as u32,
-    };
     let at = |dlon: f64, dlat: f64| {
         let g = issgeo::warp::GeoGrid {
             lon0_deg: grid.lon0_deg + dlon,

@@ -313,38 +313,10 @@ fn region_stats(
     }
 }
 
-/// Convex hull (Andrew's monotone chain), counter-clockwise in (x, y) with
-/// y down — i.e. the sign of the cross product is consistent, which is all
-/// [`inside_convex`] needs. Collinear points are dropped.
+/// Convex hull of the finite points (the GCP module's monotone chain).
 fn convex_hull(mut p: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     p.retain(|q| q.0.is_finite() && q.1.is_finite());
-    p.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
-    p.dedup();
-    if p.len() < 3 {
-        return p;
-    }
-    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
-        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
-    };
-    let mut hull: Vec<(f64, f64)> = Vec::with_capacity(2 * p.len());
-    for pass in 0..2 {
-        let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &(f64, f64)>> = if pass == 0 {
-            Box::new(p.iter())
-        } else {
-            Box::new(p.iter().rev())
-        };
-        for &q in iter {
-            while hull.len() >= start + 2
-                && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0
-            {
-                hull.pop();
-            }
-            hull.push(q);
-        }
-        hull.pop(); // the last point starts the other chain
-    }
-    hull
+    crate::gcp::grid::convex_hull(&p)
 }
 
 /// Whether `q` is inside (or on) the convex polygon `hull`; false for a

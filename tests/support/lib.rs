@@ -89,3 +89,35 @@ pub fn data(rel: &str) -> PathBuf {
 pub fn shared_data(rel: &str) -> Option<PathBuf> {
     issgeo::testing::shared_data(rel)
 }
+
+/// An RGBA GeoTIFF (as `georef` writes it) read back with GDAL: the image
+/// and its north-up grid.
+pub fn read_rgba_geotiff(path: &Path) -> (image::RgbaImage, issgeo::warp::GeoGrid) {
+    let ds = gdal::Dataset::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!(ds.raster_count(), 4, "{}: RGB + alpha", path.display());
+    let gt = ds.geo_transform().expect("geotransform");
+    let (w, h) = ds.raster_size();
+    let bands: Vec<Vec<u8>> = (1..=4)
+        .map(|b| {
+            ds.rasterband(b)
+                .expect("band")
+                .read_as::<u8>((0, 0), (w, h), (w, h), None)
+                .expect("read band")
+                .data()
+                .to_vec()
+        })
+        .collect();
+    let rgba = image::RgbaImage::from_fn(w as u32, h as u32, |x, y| {
+        let k = y as usize * w + x as usize;
+        image::Rgba([bands[0][k], bands[1][k], bands[2][k], bands[3][k]])
+    });
+    let grid = issgeo::warp::GeoGrid {
+        lon0_deg: gt[0],
+        lat0_deg: gt[3],
+        dlon_deg: gt[1],
+        dlat_deg: gt[5],
+        width: w as u32,
+        height: h as u32,
+    };
+    (rgba, grid)
+}

@@ -26,7 +26,7 @@ use super::config::GcpMode;
 use super::context::{Context, FrameGeometry};
 use super::layout::{Frame, FrameState, FrameStatus, StatusFile};
 use super::stages::{
-    ClockOffset, FrameCamera, Orientation, load_photo, matcher, record, up_to_date,
+    ClockOffset, FrameCamera, Orientation, load_photo, matcher, report, up_to_date,
 };
 use crate::camera::fit::{CameraModel, FitOptions, FitReport, Observation, fit_camera};
 use crate::camera::{Camera, Intrinsics};
@@ -296,14 +296,7 @@ pub fn match_frames(
             }),
             Err(e) => {
                 let s = FrameStatus::rejected("match", e.to_string());
-                let go_on = progress(f, &s);
-                record(status, f, s);
-                if !go_on {
-                    return Err(Error::cancelled(format!(
-                        "match stopped after frame {}",
-                        f.id
-                    )));
-                }
+                report(status, f, s, &mut progress, "match")?;
             }
         }
     }
@@ -388,14 +381,7 @@ pub fn match_frames(
                         reason: Some(format!("camera fit: {e}")),
                         ..s
                     };
-                    let go_on = progress(f, &s);
-                    record(status, f, s);
-                    if !go_on {
-                        return Err(Error::cancelled(format!(
-                            "match stopped after frame {}",
-                            f.id
-                        )));
-                    }
+                    report(status, f, s, &mut progress, "match")?;
                     continue;
                 }
                 None
@@ -428,14 +414,7 @@ pub fn match_frames(
                         ..s
                     },
                 };
-                let go_on = progress(f, &s);
-                record(status, f, s);
-                if !go_on {
-                    return Err(Error::cancelled(format!(
-                        "match stopped after frame {}",
-                        f.id
-                    )));
-                }
+                report(status, f, s, &mut progress, "match")?;
             }
             GcpMode::Grid => {
                 let (pw, ph) = (w.g.intrinsics.width_px, w.g.intrinsics.height_px);
@@ -456,14 +435,7 @@ pub fn match_frames(
                             reason: Some(e.to_string()),
                             ..s
                         };
-                        let go_on = progress(f, &s);
-                        record(status, f, s);
-                        if !go_on {
-                            return Err(Error::cancelled(format!(
-                                "match stopped after frame {}",
-                                f.id
-                            )));
-                        }
+                        report(status, f, s, &mut progress, "match")?;
                     }
                 }
             }
@@ -491,14 +463,7 @@ pub fn match_frames(
                     ..s
                 },
             };
-            let go_on = progress(f, &s);
-            record(status, f, s);
-            if !go_on {
-                return Err(Error::cancelled(format!(
-                    "match stopped after frame {}",
-                    f.id
-                )));
-            }
+            report(status, f, s, &mut progress, "match")?;
         }
     }
     Ok(())

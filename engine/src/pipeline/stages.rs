@@ -115,6 +115,27 @@ pub fn record(status: &mut StatusFile, frame: &Frame, s: FrameStatus) {
     status.frames.insert(frame.id.to_string(), s);
 }
 
+/// Give a frame's status to the caller's `progress`, record it, and stop
+/// the stage with [`Error::Cancelled`] when `progress` says so.
+pub fn report(
+    status: &mut StatusFile,
+    frame: &Frame,
+    s: FrameStatus,
+    progress: &mut impl FnMut(&Frame, &FrameStatus) -> bool,
+    stage: &str,
+) -> Result<()> {
+    let go_on = progress(frame, &s);
+    record(status, frame, s);
+    if go_on {
+        Ok(())
+    } else {
+        Err(Error::cancelled(format!(
+            "{stage} stopped after frame {}",
+            frame.id
+        )))
+    }
+}
+
 /// Mark every frame without a photo as missing.
 pub fn mark_missing(status: &mut StatusFile, frames: &[Frame]) {
     for f in frames.iter().filter(|f| f.photo.is_none()) {
@@ -194,14 +215,7 @@ pub fn simulate(
             Ok(st)
         })()
         .unwrap_or_else(|e| FrameStatus::rejected("simulate", e.to_string()));
-        let go_on = progress(f, &s);
-        record(status, f, s);
-        if !go_on {
-            return Err(Error::cancelled(format!(
-                "simulate stopped after frame {}",
-                f.id
-            )));
-        }
+        report(status, f, s, &mut progress, "simulate")?;
     }
     if !track.is_empty() {
         write_track_csv(&exp.track_csv(), &track)?;
@@ -561,14 +575,7 @@ pub fn georef(
                 s.metrics.entry(k.clone()).or_insert(*v);
             }
         }
-        let go_on = progress(f, &s);
-        record(status, f, s);
-        if !go_on {
-            return Err(Error::cancelled(format!(
-                "georef stopped after frame {}",
-                f.id
-            )));
-        }
+        report(status, f, s, &mut progress, "georef")?;
     }
     Ok(())
 }
