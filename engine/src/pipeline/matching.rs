@@ -71,7 +71,6 @@ fn match_one(
     ctx: &Context,
     m: &crate::matcher::Matcher,
     f: &Frame,
-    o: &Orientation,
 ) -> Result<(FrameGeometry, Camera, MatchSet, Vec<Observation>, f64)> {
     let exp = &ctx.exp;
     let sim = exp.sim_png(&f.id);
@@ -94,7 +93,6 @@ fn match_one(
     g.position_ecef_m = p;
     g.velocity_ecef_m_s = v;
     let render_cam = rec.camera();
-    let _ = o;
     let photo = load_photo(&g.photo)?;
     let sim_rgb = image::open(&sim)
         .map_err(|e| Error::decode(&sim, e.to_string()))?
@@ -218,7 +216,7 @@ fn dense_frame_gcps(ctx: &Context, w: &Matched, fit: &FitReport) -> Result<Vec<T
 
 fn write_points(path: &Path, gcps: &[TrackedGcp], lambda: f64) -> Result<usize> {
     let enabled: Vec<_> = gcps.iter().filter(|g| g.enabled).map(|g| g.gcp).collect();
-    crate::gcp::check_usable(&enabled, ctx_min_gcps())?;
+    crate::gcp::check_usable(&enabled, crate::gcp::MIN_GCPS)?;
     let rows = crate::gcp::loo::points_rows(gcps, lambda)?;
     crate::gcp::write_points(
         path,
@@ -230,10 +228,6 @@ fn write_points(path: &Path, gcps: &[TrackedGcp], lambda: f64) -> Result<usize> 
         },
     )?;
     Ok(enabled.len())
-}
-
-fn ctx_min_gcps() -> usize {
-    crate::gcp::MIN_GCPS
 }
 
 /// The match stage over the usable frames (see the module docs). When every
@@ -285,7 +279,7 @@ pub fn match_frames(
     let mut work: Vec<Matched> = Vec::new();
     for &i in &todo {
         let f = &frames[i];
-        match match_one(ctx, &m, f, &o) {
+        match match_one(ctx, &m, f) {
             Ok((g, render_cam, set, obs, clock_s)) => work.push(Matched {
                 frame: i,
                 clock_s,
@@ -344,10 +338,11 @@ pub fn match_frames(
         let mut s = FrameStatus::ok("match")
             .with("matches", w.set.matches.len() as f64)
             .with("inliers", w.set.inlier_count as f64);
+        let (pos, vel) = ctx.state_at(w.g.time_utc, extra_dt)?;
         let shifted = Matched {
             g: FrameGeometry {
-                position_ecef_m: ctx.state_at(w.g.time_utc, extra_dt)?.0,
-                velocity_ecef_m_s: ctx.state_at(w.g.time_utc, extra_dt)?.1,
+                position_ecef_m: pos,
+                velocity_ecef_m_s: vel,
                 time_utc: w.g.time_utc
                     + chrono::Duration::nanoseconds((extra_dt * 1e9).round() as i64),
                 ..w.g.clone()
