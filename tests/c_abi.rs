@@ -6,23 +6,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use issgeo_suite::{data, ffi_lib_dir, profile_dir, repo_root};
+use issgeo_suite::{data, ffi_lib_dir, profile_dir, repo_root, run_ok};
 
 const STRICT: &[&str] = &["-Wall", "-Wextra", "-Werror", "-pedantic"];
-
-fn run_ok(cmd: &mut Command, what: &str) -> String {
-    let o = cmd
-        .output()
-        .unwrap_or_else(|e| panic!("{what}: cannot start: {e}"));
-    let out = String::from_utf8_lossy(&o.stdout).into_owned();
-    let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert!(
-        o.status.success(),
-        "{what} failed ({:?})\nstdout:\n{out}\nstderr:\n{err}",
-        o.status
-    );
-    out + &err
-}
 
 fn include_dir() -> PathBuf {
     repo_root().join("include")

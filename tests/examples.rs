@@ -8,7 +8,7 @@ use std::process::Command;
 
 use gdal::Dataset;
 use issgeo::warp::synthetic::SyntheticCamera;
-use issgeo_suite::{ffi_lib_dir, repo_root};
+use issgeo_suite::{ffi_lib_dir, repo_root, run_ok};
 
 /// A smooth test picture, value of channel `c` at continuous pixel (p, l).
 fn smooth(p: f64, l: f64, c: usize) -> f64 {
@@ -16,17 +16,9 @@ fn smooth(p: f64, l: f64, c: usize) -> f64 {
     128.0 + 90.0 * (p / 37.0 + ph).sin() * (l / 29.0 - ph).cos()
 }
 
-fn run(cmd: &mut Command, what: &str) -> String {
-    let o = cmd.output().unwrap_or_else(|e| panic!("{what}: {e}"));
-    let text =
-        String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{what} failed: {text}");
-    text
-}
-
 fn build_example(src: &Path, exe: &Path) {
     let lib = ffi_lib_dir();
-    let gdal = run(
+    let gdal = run_ok(
         Command::new("pkg-config").args(["--cflags", "--libs", "gdal"]),
         "pkg-config gdal",
     );
@@ -42,7 +34,7 @@ fn build_example(src: &Path, exe: &Path) {
         .arg("-l:libissgeo.so")
         .arg(format!("-Wl,-rpath,{}", lib.display()))
         .arg("-lm");
-    run(&mut cc, "gcc examples/georef_gdal.c");
+    run_ok(&mut cc, "gcc examples/georef_gdal.c");
 }
 
 #[test]
@@ -70,7 +62,7 @@ fn gdal_plugin_example_warps_through_the_issgeo_transformer() {
     let gcp_csv = dir.path().join("gcps.csv");
     std::fs::write(&gcp_csv, csv).unwrap();
     let out = dir.path().join("out.tif");
-    let text = run(
+    let text = run_ok(
         Command::new(&exe).arg(&photo).arg(&gcp_csv).arg(&out),
         "georef_gdal",
     );
@@ -146,7 +138,7 @@ fn c_example_georeferences_one_photo_into_a_geotiff() {
         .arg("-l:libissgeo.so")
         .arg(format!("-Wl,-rpath,{}", lib.display()))
         .arg("-lm");
-    run(&mut cc, "gcc examples/georef_photo.c");
+    run_ok(&mut cc, "gcc examples/georef_photo.c");
     let exp = dir.path().join("exp");
     let o = issgeo_suite::run_issgeo(
         &[
@@ -163,7 +155,7 @@ fn c_example_georeferences_one_photo_into_a_geotiff() {
     let photo = exp.join("raw/ISS999-E-000001.JPG");
     let tex = repo_root().join("data/textures/BlackMarble_VIIRS_4096x2048.jpg");
     let out = dir.path().join("rect.tif");
-    let text = run(
+    let text = run_ok(
         Command::new(&exe)
             .arg(&photo)
             .arg(repo_root().join("data/tle"))

@@ -7,24 +7,10 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use issgeo_suite::{data, ffi_lib_dir, profile_dir, repo_root};
+use issgeo_suite::{data, ffi_lib_dir, profile_dir, repo_root, run_ok};
 
 const STRICT: &[&str] = &["-Wall", "-Wextra", "-Werror", "-pedantic"];
 const VERSION: &str = env!("CARGO_PKG_VERSION");
-
-fn run_ok(cmd: &mut Command, what: &str) -> String {
-    let o = cmd
-        .output()
-        .unwrap_or_else(|e| panic!("{what}: cannot start: {e}"));
-    let out = String::from_utf8_lossy(&o.stdout).into_owned();
-    let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert!(
-        o.status.success(),
-        "{what} failed ({:?})\nstdout:\n{out}\nstderr:\n{err}",
-        o.status
-    );
-    out + &err
-}
 
 /// `make TARGET VARS...` at the repository root, with the same cargo and
 /// target directory as this test.

@@ -121,3 +121,19 @@ pub fn read_rgba_geotiff(path: &Path) -> (image::RgbaImage, issgeo::warp::GeoGri
     };
     (rgba, grid)
 }
+
+/// Run a command that must succeed; its stdout followed by its stderr.
+/// Panics with both (and `what`) when it cannot start or fails.
+pub fn run_ok(cmd: &mut Command, what: &str) -> String {
+    let o = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("{what}: cannot start: {e}"));
+    let out = String::from_utf8_lossy(&o.stdout).into_owned();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(
+        o.status.success(),
+        "{what} failed ({:?})\nstdout:\n{out}\nstderr:\n{err}",
+        o.status
+    );
+    out + &err
+}

@@ -26,24 +26,30 @@ pub struct Raster {
     pub crs_wkt: String,
 }
 
-fn gdal_err(path: &Path, e: gdal::errors::GdalError) -> Error {
+pub(crate) fn gdal_err(path: &Path, e: gdal::errors::GdalError) -> Error {
     Error::Gdal {
         path: path.to_path_buf(),
         message: e.to_string(),
     }
 }
 
-/// Read every band of any GDAL-readable raster as f32.
-///
-/// A file without a geotransform gets the identity one (pixel coordinates).
-pub fn read_raster(path: &Path) -> Result<Raster> {
+/// Open `path` with GDAL: a missing file is an I/O "not found" naming it
+/// (GDAL's own message would not say so), anything else a GDAL error.
+pub(crate) fn open_dataset(path: &Path) -> Result<Dataset> {
     if !path.exists() {
         return Err(Error::io(
             path,
             std::io::Error::from(std::io::ErrorKind::NotFound),
         ));
     }
-    let ds = Dataset::open(path).map_err(|e| gdal_err(path, e))?;
+    Dataset::open(path).map_err(|e| gdal_err(path, e))
+}
+
+/// Read every band of any GDAL-readable raster as f32.
+///
+/// A file without a geotransform gets the identity one (pixel coordinates).
+pub fn read_raster(path: &Path) -> Result<Raster> {
+    let ds = open_dataset(path)?;
     let (width, height) = ds.raster_size();
     let count = ds.raster_count();
     if count == 0 {

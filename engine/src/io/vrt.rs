@@ -32,22 +32,11 @@ pub struct RasterLayout {
     pub color_interps: Vec<String>,
 }
 
-fn gdal_err(path: &Path, e: gdal::errors::GdalError) -> Error {
-    Error::Gdal {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    }
-}
+use super::raster::{gdal_err, open_dataset};
 
 /// Opens `path` with GDAL and reads its size and band layout.
 pub fn raster_layout(path: &Path) -> Result<RasterLayout> {
-    if !path.exists() {
-        return Err(Error::io(
-            path,
-            std::io::Error::from(std::io::ErrorKind::NotFound),
-        ));
-    }
-    let ds = Dataset::open(path).map_err(|e| gdal_err(path, e))?;
+    let ds = open_dataset(path)?;
     let (width, height) = ds.raster_size();
     let mut band_types = Vec::new();
     let mut color_interps = Vec::new();
