@@ -166,30 +166,3 @@ fn render_writes_png_and_latlon_geotiff_readable_by_gdal() {
     assert!(lat.data()[320].is_nan() || lat.data()[320] > la);
 }
 
-#[test]
-fn demo_runs_end_to_end_and_reuses_its_orientation_cache() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("demo");
-    let o = run_issgeo(&["demo", "--out", out.to_str().unwrap()], dir.path());
-    assert!(o.success, "{}\n{}", o.stdout, o.stderr);
-    for f in [
-        "ISS053-E-13244_sim.png",
-        "ISS053-E-13244_latlon.tif",
-        "ISS053-E-13244_photo_vs_sim.png",
-        "ISS053-E-13244_matches.csv",
-        "ISS053-E-13244_matches.png",
-        "orientation.json",
-    ] {
-        assert!(out.join(f).is_file(), "{f} missing; stdout:\n{}", o.stdout);
-    }
-    let csv = std::fs::read_to_string(out.join("ISS053-E-13244_matches.csv")).unwrap();
-    assert_eq!(
-        csv.lines().next(),
-        Some("photo_x,photo_y,render_x,render_y,score,inlier")
-    );
-    assert!(o.stdout.contains("demo outputs are in"), "{}", o.stdout);
-    // A second run finds the cached pointing instead of searching again.
-    let again = run_issgeo(&["demo", "--out", out.to_str().unwrap()], dir.path());
-    assert!(again.success, "{}", again.stderr);
-    assert!(again.stdout.contains("cached"), "{}", again.stdout);
-}

@@ -282,9 +282,20 @@ pub fn stage_rank(stage: &str) -> u8 {
 }
 
 /// `status.json`: frame ID → status.
+///
+/// Opened with [`StatusFile::open`], every [`StatusFile::set`] is saved at
+/// once, merged under a lock into what is on disk: an interrupted run keeps
+/// the status of every frame it finished, and runs on disjoint slices of
+/// the timelapse (`--frames`, e.g. a Slurm job array) may share the file.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StatusFile {
     pub frames: BTreeMap<String, FrameStatus>,
+    /// Where [`StatusFile::set`] saves (None: in memory only).
+    #[serde(skip)]
+    autosave: Option<PathBuf>,
+    /// Frames set since the last save (only these are merged into the file).
+    #[serde(skip)]
+    dirty: std::collections::BTreeSet<String>,
 }
 
 impl StatusFile {
@@ -296,10 +307,59 @@ impl StatusFile {
             Err(e) => Err(Error::io(path, e)),
         }
     }
-    pub fn save(&self, path: &Path) -> Result<()> {
-        let text = serde_json::to_string_pretty(self)
+    /// [`StatusFile::load`], then save every later [`StatusFile::set`] to `path`.
+    pub fn open(path: &Path) -> Result<StatusFile> {
+        let mut s = StatusFile::load(path)?;
+        s.autosave = Some(path.to_path_buf());
+        Ok(s)
+    }
+
+    /// Record a frame's status (and save it when opened with [`StatusFile::open`]).
+    pub fn set(&mut self, id: &FrameId, s: FrameStatus) -> Result<()> {
+        let key = id.to_string();
+        self.frames.insert(key.clone(), s);
+        self.dirty.insert(key);
+        match self.autosave.clone() {
+            Some(p) => self.save(&p),
+            None => Ok(()),
+        }
+    }
+
+    /// Whether the frame's recorded status comes from `stage` or a later
+    /// stage and is usable: a stage may then trust its complete outputs and
+    /// skip the frame. Without such a record (e.g. a run killed between an
+    /// output and its status) the frame is redone.
+    pub fn done_at(&self, id: &FrameId, stage: &str) -> bool {
+        self.frames.get(&id.to_string()).is_some_and(|s| {
+            matches!(s.state, FrameState::Ok | FrameState::LowConfidence)
+                && stage_rank(&s.stage) >= stage_rank(stage)
+        })
+    }
+
+    /// Merge the frames set since the last save into the file at `path`
+    /// (other frames on disk are kept), under an exclusive lock on
+    /// `<path>.lock`, written atomically.
+    pub fn save(&mut self, path: &Path) -> Result<()> {
+        let lock_path = path.with_extension("json.lock");
+        let lock = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&lock_path)
+            .map_err(|e| Error::io(&lock_path, e))?;
+        lock.lock().map_err(|e| Error::io(&lock_path, e))?;
+        let mut on_disk = StatusFile::load(path)?;
+        for k in &self.dirty {
+            if let Some(s) = self.frames.get(k) {
+                on_disk.frames.insert(k.clone(), s.clone());
+            }
+        }
+        let text = serde_json::to_string_pretty(&on_disk)
             .map_err(|e| Error::param("status.json", e.to_string()))?;
-        crate::io::write_bytes_atomic(path, text.as_bytes())
+        crate::io::write_bytes_atomic(path, text.as_bytes())?;
+        self.dirty.clear();
+        // The lock is released when `lock` is dropped.
+        Ok(())
     }
     /// Whether stage `stage` should process a frame: it has no status, is
     /// ok or low-confidence, or was rejected by this stage or a later one

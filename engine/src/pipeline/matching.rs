@@ -255,7 +255,7 @@ pub fn match_frames(
         up_to_date(
             &exp.points(&f.id),
             &[photo, &sim, &orient_path, &exp.config_path],
-        )
+        ) && status.done_at(&f.id, "match")
     };
     if !force && !todo.is_empty() && todo.iter().all(|&i| fresh(i)) {
         for &i in &todo {

@@ -13,6 +13,18 @@ use crate::{Error, Result};
 /// estimated (a second simulate + match pass uses it).
 const WEIGHTS: [f64; 4] = [0.15, 0.1, 0.45, 0.3];
 
+/// What to run.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunOptions {
+    /// Redo up-to-date outputs.
+    pub force: bool,
+    /// Process only the frames numbered in `[first, last]` (inclusive): a
+    /// shard of the timelapse. The pointing is still estimated on the whole
+    /// timelapse (every shard finds the same cached `orientation.json`), and
+    /// `status.json` is merged under a lock, so shards may run at once.
+    pub frames: Option<(u64, u64)>,
+}
+
 /// What a run did.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunSummary {
@@ -35,23 +47,58 @@ pub fn run(
     force: bool,
     progress: &mut dyn FnMut(f64, &str) -> bool,
 ) -> Result<RunSummary> {
+    let opts = RunOptions {
+        force,
+        ..Default::default()
+    };
+    run_with(exp_path, &opts, progress)
+}
+
+/// [`run`] with every option.
+pub fn run_with(
+    exp_path: &Path,
+    opts: &RunOptions,
+    progress: &mut dyn FnMut(f64, &str) -> bool,
+) -> Result<RunSummary> {
+    let force = opts.force;
     let exp = Experiment::open(exp_path)?;
-    let frames = exp.frames()?;
+    let all_frames = exp.frames()?;
+    let frames = match opts.frames {
+        None => all_frames.clone(),
+        Some(r) => slice(&all_frames, r)?,
+    };
     let status_path = exp.status_json();
-    let mut status = StatusFile::load(&status_path)?;
+    let mut status = StatusFile::open(&status_path)?;
     let ctx = Context::new(exp)?;
-    stages::mark_missing(&mut status, &frames);
-    let passes = if ctx.exp.config.time.estimate_clock {
+    stages::mark_missing(&mut status, &frames)?;
+    let mut passes = if ctx.exp.config.time.estimate_clock {
         2
     } else {
         1
     };
+    if opts.frames.is_some() && passes == 2 {
+        // One clock offset is fitted to the whole timelapse: a shard uses
+        // the one in clock.json and cannot estimate its own.
+        if !ctx.exp.clock_json().exists() {
+            return Err(Error::param(
+                "--frames",
+                format!(
+                    "[time] estimate_clock fits one clock offset to the whole timelapse, and {} \
+                     does not exist yet: run the whole timelapse once (or `issgeo match EXP`) first, \
+                     or set estimate_clock = false",
+                    ctx.exp.clock_json().display()
+                ),
+            ));
+        }
+        passes = 1;
+    }
     let n = frames.len().max(1) as f64;
     let total: f64 = WEIGHTS[0] + (WEIGHTS[1] + WEIGHTS[2]) * passes as f64 + WEIGHTS[3];
     let mut done = 0.0f64;
     let result = (|| -> Result<()> {
         say(progress, done / total, "orient")?;
-        stages::orient(&ctx, &frames, force)?;
+        // The pointing belongs to the whole timelapse, whatever the slice.
+        stages::orient(&ctx, &all_frames, force)?;
         done += WEIGHTS[0];
         for pass in 0..passes {
             // The second pass must redo the renders made before the clock fit.
@@ -66,6 +113,7 @@ pub fn run(
                     &format!("simulate {}", f.id),
                 )
             })?;
+            stages::write_track(&ctx, &all_frames)?;
             done += WEIGHTS[1];
             say(progress, done / total, "match")?;
             let mut k = 0.0;
@@ -92,7 +140,6 @@ pub fn run(
         say(progress, 1.0, "done")?;
         Ok(())
     })();
-    status.save(&status_path)?;
     result?;
     let mut s = RunSummary {
         frames: frames.len(),
@@ -119,5 +166,48 @@ fn say(progress: &mut dyn FnMut(f64, &str) -> bool, fraction: f64, msg: &str) ->
         Ok(())
     } else {
         Err(Error::cancelled(format!("stopped before {msg}")))
+    }
+}
+
+/// The frames of `all` numbered in `[lo, hi]`; an error when none is.
+pub fn slice(all: &[super::layout::Frame], (lo, hi): (u64, u64)) -> Result<Vec<super::layout::Frame>> {
+    let v: Vec<_> = all
+        .iter()
+        .filter(|f| (lo..=hi).contains(&f.id.number))
+        .cloned()
+        .collect();
+    if v.is_empty() {
+        return Err(Error::param(
+            "--frames",
+            format!("no frame of the experiment is numbered in {lo}..{hi}"),
+        ));
+    }
+    Ok(v)
+}
+
+/// Parse a frame range `A..B` (inclusive frame numbers).
+pub fn parse_frame_range(s: &str) -> Result<(u64, u64)> {
+    let bad = |what: &str| Error::param("--frames", format!("'{s}': {what} (expected A..B, e.g. 364481..364490)"));
+    let (lo, hi) = s.split_once("..").ok_or_else(|| bad("no '..'"))?;
+    let lo: u64 = lo.trim().parse().map_err(|_| bad("bad first number"))?;
+    let hi: u64 = hi.trim().parse().map_err(|_| bad("bad last number"))?;
+    if lo > hi {
+        return Err(bad("first is after last"));
+    }
+    Ok((lo, hi))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_ranges_parse_and_bad_ones_are_named() {
+        assert_eq!(parse_frame_range("10..12").unwrap(), (10, 12));
+        assert_eq!(parse_frame_range(" 5 .. 5 ").unwrap(), (5, 5));
+        for bad in ["10", "a..3", "3..b", "9..2", ""] {
+            let e = parse_frame_range(bad).unwrap_err().to_string();
+            assert!(e.contains("--frames") && e.contains(bad), "{e}");
+        }
     }
 }

@@ -110,9 +110,13 @@ pub fn up_to_date(out: &Path, inputs: &[&Path]) -> bool {
     })
 }
 
-/// Record `status` for a frame (missing frames keep their `missing` state).
-pub fn record(status: &mut StatusFile, frame: &Frame, s: FrameStatus) {
-    status.frames.insert(frame.id.to_string(), s);
+/// Record `status` for a frame. A status marked `skipped` (outputs up to
+/// date) keeps the frame's earlier record, which holds its metrics.
+pub fn record(status: &mut StatusFile, frame: &Frame, s: FrameStatus) -> Result<()> {
+    if s.metrics.contains_key("skipped") && status.done_at(&frame.id, &s.stage) {
+        return Ok(());
+    }
+    status.set(&frame.id, s)
 }
 
 /// Give a frame's status to the caller's `progress`, record it, and stop
@@ -125,7 +129,7 @@ pub fn report(
     stage: &str,
 ) -> Result<()> {
     let go_on = progress(frame, &s);
-    record(status, frame, s);
+    record(status, frame, s)?;
     if go_on {
         Ok(())
     } else {
@@ -137,7 +141,7 @@ pub fn report(
 }
 
 /// Mark every frame without a photo as missing.
-pub fn mark_missing(status: &mut StatusFile, frames: &[Frame]) {
+pub fn mark_missing(status: &mut StatusFile, frames: &[Frame]) -> Result<()> {
     for f in frames.iter().filter(|f| f.photo.is_none()) {
         record(
             status,
@@ -148,13 +152,14 @@ pub fn mark_missing(status: &mut StatusFile, frames: &[Frame]) {
                 reason: Some(format!("no photo for frame {} in the raw folder", f.id)),
                 metrics: Default::default(),
             },
-        );
+        )?;
     }
+    Ok(())
 }
 
 /// Synthetic timelapse (paper §2.4): one render per frame at the frame's own
 /// time and the timelapse orientation (`sim/<id>_sim.png`, 8-bit sRGB grey,
-/// photo size), and the ISS ground track at the frame times (`track.csv`).
+/// photo size); the ground track is [`write_track`].
 /// Frames whose render is newer than their photo, `orientation.json` and
 /// `clock.json` are skipped unless `force`.
 pub fn simulate(
@@ -169,7 +174,6 @@ pub fn simulate(
     let o = Orientation::load(&orient_path)?;
     let clock = ClockOffset::load_or_zero(&exp.clock_json())?;
     let texture = ctx.texture()?;
-    let mut track = Vec::new();
     for f in frames.iter().filter(|f| f.photo.is_some()) {
         if !status.usable_for(&f.id, "simulate") {
             continue;
@@ -177,20 +181,16 @@ pub fn simulate(
         let out = exp.sim_png(&f.id);
         let s = (|| -> Result<FrameStatus> {
             let g = ctx.geometry(f, clock)?;
-            let sub = ctx.earth.to_geodetic(g.position_ecef_m);
-            track.push(TrackPoint {
-                time: g.time_utc,
-                lat_rad: sub.lat_rad,
-                lon_rad: sub.lon_rad,
-                alt_m: sub.height_m,
-                vel_ecef_m_s: g.velocity_ecef_m_s,
-            });
             let clock_path = exp.clock_json();
             let mut all: Vec<&Path> = vec![g.photo.as_path(), &orient_path, &exp.config_path];
             if clock_path.exists() {
                 all.push(&clock_path);
             }
-            if !force && up_to_date(&out, &all) && exp.sim_camera_json(&f.id).exists() {
+            if !force
+                && up_to_date(&out, &all)
+                && exp.sim_camera_json(&f.id).exists()
+                && status.done_at(&f.id, "simulate")
+            {
                 return Ok(FrameStatus::ok("simulate").with("skipped", 1.0));
             }
             let cam = frame_camera(ctx, &g, &o);
@@ -217,10 +217,33 @@ pub fn simulate(
         .unwrap_or_else(|e| FrameStatus::rejected("simulate", e.to_string()));
         report(status, f, s, &mut progress, "simulate")?;
     }
-    if !track.is_empty() {
-        write_track_csv(&exp.track_csv(), &track)?;
-    }
     Ok(())
+}
+
+/// `track.csv`: the ISS ground track at the times of every frame with a
+/// photo (`frames` should be the whole timelapse, so that shards of a run
+/// write the same file). Frames whose time cannot be read are left out.
+pub fn write_track(ctx: &Context, frames: &[Frame]) -> Result<()> {
+    let clock = ClockOffset::load_or_zero(&ctx.exp.clock_json())?;
+    let track: Vec<TrackPoint> = frames
+        .iter()
+        .filter(|f| f.photo.is_some())
+        .filter_map(|f| ctx.geometry(f, clock).ok())
+        .map(|g| {
+            let sub = ctx.earth.to_geodetic(g.position_ecef_m);
+            TrackPoint {
+                time: g.time_utc,
+                lat_rad: sub.lat_rad,
+                lon_rad: sub.lon_rad,
+                alt_m: sub.height_m,
+                vel_ecef_m_s: g.velocity_ecef_m_s,
+            }
+        })
+        .collect();
+    if track.is_empty() {
+        return Ok(());
+    }
+    write_track_csv(&ctx.exp.track_csv(), &track)
 }
 
 /// The matcher of an experiment (`[matcher]`, models from `[paths]`).
@@ -509,7 +532,10 @@ pub fn georef(
                 ));
             }
             let out = exp.rect_tif(&f.id);
-            if !force && up_to_date(&out, &[photo_path, &points, &exp.config_path]) {
+            if !force
+                && up_to_date(&out, &[photo_path, &points, &exp.config_path])
+                && status.done_at(&f.id, "georef")
+            {
                 return Ok(FrameStatus::ok("georef").with("skipped", 1.0));
             }
             let pf = crate::gcp::read_points(&points)?;

@@ -1,150 +1,121 @@
-//! `issgeo demo`: the pipeline on the sample bundled in `data/`.
+//! `issgeo demo`: the whole pipeline on the sample bundled in `data/`.
 //!
-//! Today the pipeline runs up to the learned matches: for each bundled photo
-//! it prints what `info` knows, estimates the pointing by the coarse-to-fine
-//! SSIM search (`orient`, cached), renders the view from the ISS at that
-//! pointing, writes a side-by-side PNG (photo | render), and matches the photo
-//! to the render with DISK + LightGlue (`match`: CSV and a drawing).
+//! 1. A synthetic timelapse with known truth (`issgeo synth`: real orbit,
+//!    the bundled VIIRS texture, a 28 mm lens with distortion, a camera
+//!    clock 1.5 s off, blur, noise and JPEG), run end to end by
+//!    `issgeo run`, then scored against its truth in metres (`issgeo eval`).
+//! 2. A real ISS night photo, ISS029-E-28787 (2011, central US) with the
+//!    TLE closest to it, run end to end the same way; its score is the
+//!    log-luminance NCC of the GeoTIFF against the night-lights reference.
+//!
+//! No real sequence in the bundled data is long enough for a timelapse, so
+//! the timelapse part is synthetic. Every step skips what is up to date, so
+//! a second `issgeo demo` only prints the results again.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use clap::{Args, FromArgMatches};
 
-use crate::common::{OffsetArgs, OrbitArgs, bundled};
-use crate::render::RenderArgs;
+use crate::common::bundled;
+use crate::exp::{ExpArgs, run_all};
 
 #[derive(clap::Args)]
 pub struct DemoArgs {
     /// Output folder.
     #[arg(long, default_value = "issgeo-demo")]
     pub out: PathBuf,
+    /// Frames of the synthetic timelapse.
+    #[arg(long, default_value_t = 4)]
+    pub frames: usize,
+    /// Redo everything.
+    #[arg(long)]
+    pub force: bool,
 }
 
-/// The bundled sample: photo, and the search window (yaw, pitch, roll as
-/// MIN:MAX:STEP degrees, North mode) around a pointing read off the photo by
-/// eye (the horizon near the top, the Gulf of Lion ahead: about 0/46/8).
-const SAMPLE: &[(&str, &str, &str, &str)] = &[(
-    "photos/ISS053-E-13244.JPG",
-    "-60:60:10",
-    "20:70:5",
-    "-10:10:5",
-)];
+/// The real photo of the demo, its TLE and a search window (yaw, pitch,
+/// roll in degrees, North mode) wide enough not to need a guess.
+const REAL_PHOTO: &str = "photos/ISS029-E-28787.JPG";
+const REAL_TLE: &str = "tle/iss_25544_2011-10-17_quoted.tle";
 
 pub fn run(a: DemoArgs) -> Result<()> {
+    let t0 = std::time::Instant::now();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    for &(rel, yaw_range, pitch_range, roll_range) in SAMPLE {
-        let photo = bundled(rel);
-        println!("== {}", photo.display());
-        let orbit = OrbitArgs {
-            tle: vec![],
-            max_gap_days: issgeo::orbit::DEFAULT_MAX_GAP_DAYS,
-            allow_gap: false,
-            earth: "wgs84".into(),
-        };
-        crate::info::run(crate::info::InfoArgs {
-            photos: vec![photo.clone()],
-            orbit: orbit.clone(),
-            offset: OffsetArgs::default(),
-            sensor: None,
-            json: false,
-        })?;
-        crate::orient::run(crate::orient::OrientArgs {
-            exp: None,
-            redo: false,
-            photo: Some(photo.clone()),
-            texture: None,
-            mode: "north".into(),
-            yaw: yaw_range.into(),
-            pitch: pitch_range.into(),
-            roll: roll_range.into(),
-            long_side: 320,
-            sensor: None,
-            out: Some(a.out.clone()),
-            force: false,
-            orbit: orbit.clone(),
-            offset: OffsetArgs::default(),
-        })?;
-        let cached: issgeo::orientation::search::SearchCache = serde_json::from_str(
-            &std::fs::read_to_string(a.out.join("orientation.json"))
-                .context("reading orientation.json")?,
-        )?;
-        let (yaw, pitch, roll) = (
-            cached.result.best.yaw_deg,
-            cached.result.best.pitch_deg,
-            cached.result.best.roll_deg,
-        );
-        crate::render::run(RenderArgs {
-            photo: Some(photo.clone()),
-            time: None,
-            focal: None,
-            size: None,
-            sensor: None,
-            scale: 1.0,
-            yaw,
-            pitch,
-            roll,
-            mode: "north".into(),
-            k1: 0.0,
-            texture: None,
-            dem: None,
-            exposure: 1.0,
-            bits: 8,
-            out: a.out.clone(),
-            orbit,
-            offset: OffsetArgs::default(),
-        })?;
-        let stem = photo
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let sim = a.out.join(format!("{stem}_sim.png"));
-        let pair = a.out.join(format!("{stem}_photo_vs_sim.png"));
-        side_by_side(&photo, &sim, &pair)?;
-        println!("wrote           {}", pair.display());
-        crate::match_cmd::run(
-            crate::match_cmd::MatchArgs {
-                exp: None,
-                force: false,
-                frames: None,
-                photo: Some(photo.clone()),
-                render: Some(sim.clone()),
-                out: Some(a.out.join(format!("{stem}_matches.csv"))),
-                png: Some(a.out.join(format!("{stem}_matches.png"))),
-                long_side: 640,
-                max_keypoints: 1024,
-                ransac_px: 3.0,
-            },
-            0,
-        )?;
+
+    println!("== 1/2 synthetic timelapse with known truth ({} frames)", a.frames);
+    let synth_dir = a.out.join("synthetic");
+    if a.force || !synth_dir.join("exp.toml").exists() {
+        let n = a.frames.to_string();
+        let argv = ["synth", path_str(&synth_dir)?, "--frames", &n];
+        let m = crate::synth::SynthArgs::augment_args(clap::Command::new("synth"))
+            .try_get_matches_from(argv)?;
+        crate::synth::run(crate::synth::SynthArgs::from_arg_matches(&m)?)?;
     }
-    println!("\ndemo outputs are in {}", a.out.display());
+    run_all(&ExpArgs {
+        exp: synth_dir.clone(),
+        force: a.force,
+        frames: None,
+    })?;
+    crate::synth::eval(crate::synth::EvalArgs {
+        exp: synth_dir.clone(),
+        truth: None,
+    })?;
+
+    println!("\n== 2/2 real photo {REAL_PHOTO}");
+    let real_dir = a.out.join("real-ISS029-E-28787");
+    write_real_experiment(&real_dir)?;
+    run_all(&ExpArgs {
+        exp: real_dir.clone(),
+        force: a.force,
+        frames: None,
+    })?;
+
+    println!("\ndemo finished in {:.0} s; outputs:", t0.elapsed().as_secs_f64());
+    for dir in [&synth_dir, &real_dir] {
+        println!("  {}", dir.display());
+        for rel in ["geo", "geo2", "report/index.html"] {
+            let p = dir.join(rel);
+            if p.exists() {
+                println!("    {}", p.display());
+            }
+        }
+    }
     Ok(())
 }
 
-/// Photo (grey) and render next to each other, same height.
-fn side_by_side(photo: &Path, sim: &Path, out: &Path) -> Result<()> {
-    let p = image::open(photo)
-        .with_context(|| format!("reading {}", photo.display()))?
-        .to_luma8();
-    let s = image::open(sim)
-        .with_context(|| format!("reading {}", sim.display()))?
-        .to_luma8();
-    let s = image::imageops::resize(
-        &s,
-        p.width(),
-        p.height(),
-        image::imageops::FilterType::Triangle,
+/// The real photo's experiment folder: the photo in raw/, and an exp.toml
+/// with the bundled TLE, a wide pointing search and a matcher sized for
+/// the 640 px archive JPEG.
+fn write_real_experiment(dir: &Path) -> Result<()> {
+    let raw = dir.join("raw");
+    std::fs::create_dir_all(&raw).with_context(|| format!("creating {}", raw.display()))?;
+    let photo = bundled(REAL_PHOTO);
+    let dest = raw.join("ISS029-E-28787.JPG");
+    if !dest.exists() {
+        std::fs::copy(&photo, &dest)
+            .with_context(|| format!("copying {} to {}", photo.display(), dest.display()))?;
+    }
+    let tle = bundled(REAL_TLE);
+    let exp = format!(
+        "# Made by `issgeo demo`: one real ISS night photo, run end to end.\n\
+         [experiment]\nmission = \"ISS029\"\n\n\
+         [orbit]\ntle = [{tle:?}]\n\n\
+         [search]\nyaw = {{ min_deg = -90.0, max_deg = 10.0, step_deg = 10.0 }}\n\
+         pitch = {{ min_deg = 40.0, max_deg = 75.0, step_deg = 5.0 }}\n\
+         roll = {{ min_deg = -10.0, max_deg = 10.0, step_deg = 5.0 }}\n\n\
+         [matcher]\nlong_side = 640\n\n\
+         [refine]\nrender_long_side = 640\noutlier_px = 4.0\n",
+        tle = path_str(&tle)?
     );
-    let mut canvas = image::GrayImage::new(p.width() * 2 + 8, p.height());
-    image::imageops::replace(&mut canvas, &p, 0, 0);
-    image::imageops::replace(&mut canvas, &s, (p.width() + 8) as i64, 0);
-    issgeo::io::write_atomic(out, |tmp| {
-        canvas
-            .save_with_format(tmp, image::ImageFormat::Png)
-            .map_err(|e| issgeo::Error::Io {
-                path: out.to_path_buf(),
-                source: std::io::Error::other(e.to_string()),
-            })
-    })?;
+    let path = dir.join("exp.toml");
+    // Rewritten only when different, so that a rerun finds its outputs up to date.
+    if std::fs::read_to_string(&path).ok().as_deref() != Some(exp.as_str()) {
+        issgeo::io::write_bytes_atomic(&path, exp.as_bytes())?;
+    }
     Ok(())
+}
+
+fn path_str(p: &Path) -> Result<&str> {
+    p.to_str()
+        .with_context(|| format!("{} is not valid UTF-8", p.display()))
 }

@@ -4,10 +4,10 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context as _, Result};
+use anyhow::Result;
 use issgeo::pipeline::context::Context;
 use issgeo::pipeline::layout::{Experiment, Frame, FrameState, FrameStatus, StatusFile};
-use issgeo::pipeline::stages;
+use issgeo::pipeline::{run, stages};
 
 /// Arguments shared by the experiment sub-commands.
 #[derive(clap::Args, Clone, Debug)]
@@ -27,23 +27,9 @@ pub fn open(a: &ExpArgs) -> Result<(Context, Vec<Frame>, StatusFile)> {
     let exp = Experiment::open(&a.exp)?;
     let mut frames = exp.frames()?;
     if let Some(r) = &a.frames {
-        let (lo, hi) = r
-            .split_once("..")
-            .with_context(|| format!("--frames '{r}': expected A..B"))?;
-        let lo: u64 = lo
-            .trim()
-            .parse()
-            .with_context(|| format!("--frames '{r}': bad start"))?;
-        let hi: u64 = hi
-            .trim()
-            .parse()
-            .with_context(|| format!("--frames '{r}': bad end"))?;
-        frames.retain(|f| (lo..=hi).contains(&f.id.number));
-        if frames.is_empty() {
-            anyhow::bail!("--frames {r}: no frame of the experiment is in that range");
-        }
+        frames = run::slice(&frames, run::parse_frame_range(r)?)?;
     }
-    let status = StatusFile::load(&exp.status_json())?;
+    let status = StatusFile::open(&exp.status_json())?;
     let ctx = Context::new(exp)?;
     Ok((ctx, frames, status))
 }
@@ -113,12 +99,12 @@ pub fn orient(a: &ExpArgs) -> Result<()> {
 
 pub fn simulate(a: &ExpArgs) -> Result<()> {
     let (ctx, frames, mut status) = open(a)?;
-    stages::mark_missing(&mut status, &frames);
+    stages::mark_missing(&mut status, &frames)?;
     stages::simulate(&ctx, &frames, &mut status, a.force, |f, s| {
         print_status(f, s);
         true
     })?;
-    status.save(&ctx.exp.status_json())?;
+    stages::write_track(&ctx, &ctx.exp.frames()?)?;
     println!("wrote           {}", ctx.exp.track_csv().display());
     Ok(())
 }
@@ -147,13 +133,12 @@ pub fn config(a: &ConfigArgs) -> Result<()> {
 
 pub fn match_frames(a: &ExpArgs) -> Result<()> {
     let (ctx, frames, mut status) = open(a)?;
-    stages::mark_missing(&mut status, &frames);
+    stages::mark_missing(&mut status, &frames)?;
     let r =
         issgeo::pipeline::matching::match_frames(&ctx, &frames, &mut status, a.force, |f, s| {
             print_status(f, s);
             true
         });
-    status.save(&ctx.exp.status_json())?;
     r?;
     if let Ok(c) = std::fs::read_to_string(ctx.exp.clock_json()) {
         if let Ok(c) = serde_json::from_str::<stages::ClockOffset>(&c) {
@@ -169,12 +154,11 @@ pub fn match_frames(a: &ExpArgs) -> Result<()> {
 
 pub fn georef(a: &ExpArgs) -> Result<()> {
     let (ctx, frames, mut status) = open(a)?;
-    stages::mark_missing(&mut status, &frames);
+    stages::mark_missing(&mut status, &frames)?;
     let r = stages::georef(&ctx, &frames, &mut status, a.force, |f, s| {
         print_status(f, s);
         true
     });
-    status.save(&ctx.exp.status_json())?;
     r?;
     summary(&status, &frames);
     println!("outputs         {}", ctx.exp.geo_dir().display());
@@ -198,21 +182,51 @@ pub fn summary(status: &StatusFile, frames: &[Frame]) {
     );
 }
 
-/// `issgeo run EXP`: every stage in order.
+/// `issgeo run EXP`: every stage in order, with a progress bar on a
+/// terminal (one line per stage otherwise), then a status line per frame.
 pub fn run_all(a: &ExpArgs) -> Result<()> {
-    if a.frames.is_some() {
-        anyhow::bail!("--frames is not supported by `run` yet; run the stages one by one");
-    }
+    let opts = run::RunOptions {
+        force: a.force,
+        frames: a.frames.as_deref().map(run::parse_frame_range).transpose()?,
+    };
     let t = std::time::Instant::now();
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let bar = indicatif::ProgressBar::new(1000);
+    if tty {
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {percent:>3}% {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+    } else {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
     let mut last = String::new();
-    let s = issgeo::pipeline::run::run(&a.exp, a.force, &mut |frac, msg| {
+    let r = run::run_with(&a.exp, &opts, &mut |frac, msg| {
+        bar.set_position((1000.0 * frac).round() as u64);
+        bar.set_message(msg.to_string());
         let stage = msg.split_whitespace().next().unwrap_or("").to_string();
-        if stage != last {
+        if !tty && stage != last {
             println!("[{:5.1}%] {msg}", 100.0 * frac);
             last = stage;
         }
         true
-    })?;
+    });
+    bar.finish_and_clear();
+    let s = r?;
+    let exp = Experiment::open(&a.exp)?;
+    let status = StatusFile::load(&exp.status_json())?;
+    let mut frames = exp.frames()?;
+    if let Some(r) = opts.frames {
+        frames = run::slice(&frames, r)?;
+    }
+    for f in &frames {
+        if let Some(st) = status.frames.get(&f.id.to_string()) {
+            print_status(f, st);
+        }
+    }
     println!(
         "frames          {} ok, {} low-confidence, {} rejected, {} missing, in {:.1} s (status.json)",
         s.ok,
