@@ -165,4 +165,3 @@ fn render_writes_png_and_latlon_geotiff_readable_by_gdal() {
     // The top rows look past the limb: off-Earth is NaN.
     assert!(lat.data()[320].is_nan() || lat.data()[320] > la);
 }
-

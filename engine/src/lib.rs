@@ -18,6 +18,7 @@ pub mod eval;
 pub mod gcp;
 pub mod georef;
 pub mod io;
+pub mod limits;
 pub mod matcher;
 pub mod orbit;
 pub mod orientation;
@@ -31,6 +32,7 @@ pub mod texture;
 pub mod warp;
 
 pub use error::{Error, Result};
+pub use limits::Limits;
 
 /// The library version (from Cargo.toml).
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");

@@ -52,6 +52,8 @@ pub struct GeorefOptions {
     /// Output grid to use instead of the suggested one (e.g. to put several
     /// frames on one grid); `None` = [`warp::suggest_output_grid_from`].
     pub grid: Option<GeoGrid>,
+    /// GCP count and output size limits (`[limits]`).
+    pub limits: crate::limits::Limits,
 }
 
 impl Default for GeorefOptions {
@@ -62,6 +64,7 @@ impl Default for GeorefOptions {
             max_err_px: 0.125,
             checks: CheckOptions::default(),
             grid: None,
+            limits: crate::limits::Limits::default(),
         }
     }
 }
@@ -114,6 +117,7 @@ pub fn georeference(photo: &image::RgbImage, gcps: &[Gcp], opts: &GeorefOptions)
             format!("{} is not a finite value ≥ 0", opts.lambda),
         ));
     }
+    opts.limits.check_gcps("the GCP set", gcps.len())?;
     let summary = check_gcps(gcps, &opts.checks)?;
     let (w, h) = photo.dimensions();
     let grid = match opts.grid {
@@ -123,6 +127,8 @@ pub fn georeference(photo: &image::RgbImage, gcps: &[Gcp], opts: &GeorefOptions)
         }
         None => check_output_grid(gcps, w, h, opts.lambda)?.0,
     };
+    opts.limits
+        .check_output("the rectified frame", grid.width as u64, grid.height as u64)?;
     let fit = warp::fit_ground_to_image(gcps, opts.lambda)?;
     let inverse = fit.tps;
     let mesh = warp::build_warp_mesh(&inverse, &grid, w, h, opts.max_err_px)?;

@@ -11,7 +11,7 @@ pub mod dem;
 pub mod raster;
 pub mod vrt;
 
-pub use atomic::{temp_path_for, write_atomic, write_bytes_atomic};
+pub use atomic::{sweep_stale_temps, temp_path_for, write_atomic, write_bytes_atomic};
 pub use raster::{
     GeoTransform, Raster, read_raster, write_geotiff_f32, write_geotiff_f64,
     write_geotiff_f64_nodata, write_geotiff_rgba,

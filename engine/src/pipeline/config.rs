@@ -37,6 +37,7 @@ pub struct ExperimentConfig {
     pub gcp_grid: crate::gcp::GcpConfig,
     pub gcp_filter: crate::gcp::TimelapseConfig,
     pub georef: GeorefSection,
+    pub limits: crate::limits::Limits,
 }
 
 /// Which photos belong to the timelapse.
@@ -305,13 +306,22 @@ impl ExperimentConfig {
 
     /// Read and parse `exp.toml`.
     pub fn load(path: &Path) -> Result<ExperimentConfig> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let bytes = crate::Limits::default().read_file(path)?;
+        let text = String::from_utf8(bytes).map_err(|e| {
+            Error::decode(
+                path,
+                format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
+            )
+        })?;
         Self::from_toml_str(&text, path)
     }
 
     /// Values that parse but make no sense.
     pub fn validate(&self, path: &Path) -> Result<()> {
         let bad = |key: &str, msg: String| Err(Error::decode_at(path, key.to_string(), msg));
+        self.limits
+            .validate()
+            .map_err(|e| Error::decode_at(path, "limits".to_string(), e.to_string()))?;
         let e = &self.experiment;
         if e.first != 0 && e.last != 0 && e.first > e.last {
             return bad(

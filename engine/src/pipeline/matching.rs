@@ -26,7 +26,7 @@ use super::config::GcpMode;
 use super::context::{Context, FrameGeometry};
 use super::layout::{Frame, FrameState, FrameStatus, StatusFile};
 use super::stages::{
-    ClockOffset, FrameCamera, Orientation, load_photo, matcher, report, up_to_date,
+    ClockOffset, FrameCamera, Orientation, load_photo_with, matcher, report, up_to_date,
 };
 use crate::camera::fit::{CameraModel, FitOptions, FitReport, Observation, fit_camera};
 use crate::camera::{Camera, Intrinsics};
@@ -93,7 +93,7 @@ fn match_one(
     g.position_ecef_m = p;
     g.velocity_ecef_m_s = v;
     let render_cam = rec.camera();
-    let photo = load_photo(&g.photo)?;
+    let photo = load_photo_with(&g.photo, &ctx.exp.config.limits)?;
     let sim_rgb = image::open(&sim)
         .map_err(|e| Error::decode(&sim, e.to_string()))?
         .to_rgb8();
@@ -238,6 +238,21 @@ pub fn match_frames(
     frames: &[Frame],
     status: &mut StatusFile,
     force: bool,
+    progress: impl FnMut(&Frame, &FrameStatus) -> bool,
+) -> Result<()> {
+    let estimate = ctx.exp.config.time.estimate_clock;
+    match_frames_with(ctx, frames, status, force, estimate, progress)
+}
+
+/// [`match_frames`], estimating the clock offset (and writing
+/// `clock.json`) only when `estimate_clock`; otherwise each frame is
+/// fitted at the clock its render was made with.
+pub fn match_frames_with(
+    ctx: &Context,
+    frames: &[Frame],
+    status: &mut StatusFile,
+    force: bool,
+    estimate_clock: bool,
     mut progress: impl FnMut(&Frame, &FrameStatus) -> bool,
 ) -> Result<()> {
     let exp = &ctx.exp;
@@ -299,7 +314,7 @@ pub fn match_frames(
     let fit_opts = cfg.fit;
     let start = model_of(&o);
     let mut extra_dt = 0.0;
-    if cfg.time.estimate_clock {
+    if estimate_clock {
         let used: Vec<&Matched> = work.iter().filter(|w| w.obs.len() >= 12).collect();
         if used.len() >= 2 {
             let obs: Vec<Vec<Observation>> = used.iter().map(|w| w.obs.clone()).collect();

@@ -25,6 +25,16 @@ pub struct RunOptions {
     pub frames: Option<(u64, u64)>,
 }
 
+/// Whether `clock.json` exists and is newer than the timelapse's photos,
+/// `orientation.json` and the configuration.
+fn clock_up_to_date(ctx: &Context, frames: &[super::layout::Frame]) -> bool {
+    let exp = &ctx.exp;
+    let orient = exp.orientation_json();
+    let mut inputs: Vec<&Path> = vec![&orient, &exp.config_path];
+    inputs.extend(frames.iter().filter_map(|f| f.photo.as_deref()));
+    stages::up_to_date(&exp.clock_json(), &inputs)
+}
+
 /// What a run did.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunSummary {
@@ -67,31 +77,40 @@ pub fn run_with(
         None => all_frames.clone(),
         Some(r) => slice(&all_frames, r)?,
     };
+    // What a killed run may have left: temporary files of dead processes.
+    for sub in [
+        "", "sim", "gcps", "geo", "geo2", "viirs", "flow", "report", "scene",
+    ] {
+        crate::io::sweep_stale_temps(&exp.root.join(sub))?;
+    }
     let status_path = exp.status_json();
     let mut status = StatusFile::open(&status_path)?;
     let ctx = Context::new(exp)?;
     stages::mark_missing(&mut status, &frames)?;
-    let mut passes = if ctx.exp.config.time.estimate_clock {
-        2
-    } else {
-        1
-    };
-    if opts.frames.is_some() && passes == 2 {
+    let estimate = ctx.exp.config.time.estimate_clock;
+    let clock_path = ctx.exp.clock_json();
+    let clock_fresh = estimate && clock_up_to_date(&ctx, &all_frames);
+    if opts.frames.is_some() && estimate && !clock_fresh {
         // One clock offset is fitted to the whole timelapse: a shard uses
         // the one in clock.json and cannot estimate its own.
-        if !ctx.exp.clock_json().exists() {
-            return Err(Error::param(
-                "--frames",
-                format!(
-                    "[time] estimate_clock fits one clock offset to the whole timelapse, and {} \
-                     does not exist yet: run the whole timelapse once (or `issgeo match EXP`) first, \
-                     or set estimate_clock = false",
-                    ctx.exp.clock_json().display()
-                ),
-            ));
-        }
-        passes = 1;
+        return Err(Error::param(
+            "--frames",
+            format!(
+                "[time] estimate_clock fits one clock offset to the whole timelapse, and {} \
+                 is missing or older than its inputs: run the whole timelapse once (or \
+                 `issgeo orient EXP && issgeo simulate EXP && issgeo match EXP`) first, or set \
+                 estimate_clock = false",
+                clock_path.display()
+            ),
+        ));
     }
+    // With `[time] estimate_clock`, pass 1 renders at the configured time
+    // offsets only and fits the clock offset (clock.json); pass 2 renders at
+    // that clock and makes the GCPs. A clock.json newer than its inputs is
+    // pass 1's result, so a rerun or a resumed run goes straight to pass 2
+    // and gives the same files as an uninterrupted run.
+    let clock_pass = estimate && (force || !clock_fresh);
+    let passes = if clock_pass { 2 } else { 1 };
     let n = frames.len().max(1) as f64;
     let total: f64 = WEIGHTS[0] + (WEIGHTS[1] + WEIGHTS[2]) * passes as f64 + WEIGHTS[3];
     let mut done = 0.0f64;
@@ -100,9 +119,12 @@ pub fn run_with(
         // The pointing belongs to the whole timelapse, whatever the slice.
         stages::orient(&ctx, &all_frames, force)?;
         done += WEIGHTS[0];
+        if clock_pass && clock_path.exists() {
+            // Stale: pass 1 must render without it.
+            std::fs::remove_file(&clock_path).map_err(|e| Error::io(&clock_path, e))?;
+        }
         for pass in 0..passes {
-            // The second pass must redo the renders made before the clock fit.
-            let force = force || pass > 0;
+            let estimate_now = clock_pass && pass == 0;
             say(progress, done / total, "simulate")?;
             let mut k = 0.0;
             let base = done;
@@ -118,19 +140,26 @@ pub fn run_with(
             say(progress, done / total, "match")?;
             let mut k = 0.0;
             let base = done;
-            matching::match_frames(&ctx, &frames, &mut status, force, |f, _| {
-                k += 1.0;
-                progress(
-                    ((base + WEIGHTS[2] * k / n) / total).min(1.0),
-                    &format!("match {}", f.id),
-                )
-            })?;
+            matching::match_frames_with(
+                &ctx,
+                &frames,
+                &mut status,
+                force,
+                estimate_now,
+                |f, _| {
+                    k += 1.0;
+                    progress(
+                        ((base + WEIGHTS[2] * k / n) / total).min(1.0),
+                        &format!("match {}", f.id),
+                    )
+                },
+            )?;
             done += WEIGHTS[2];
         }
         say(progress, done / total, "georef")?;
         let mut k = 0.0;
         let base = done;
-        stages::georef(&ctx, &frames, &mut status, force || passes > 1, |f, _| {
+        stages::georef(&ctx, &frames, &mut status, force, |f, _| {
             k += 1.0;
             progress(
                 ((base + WEIGHTS[3] * k / n) / total).min(1.0),
@@ -170,7 +199,10 @@ fn say(progress: &mut dyn FnMut(f64, &str) -> bool, fraction: f64, msg: &str) ->
 }
 
 /// The frames of `all` numbered in `[lo, hi]`; an error when none is.
-pub fn slice(all: &[super::layout::Frame], (lo, hi): (u64, u64)) -> Result<Vec<super::layout::Frame>> {
+pub fn slice(
+    all: &[super::layout::Frame],
+    (lo, hi): (u64, u64),
+) -> Result<Vec<super::layout::Frame>> {
     let v: Vec<_> = all
         .iter()
         .filter(|f| (lo..=hi).contains(&f.id.number))
@@ -187,7 +219,12 @@ pub fn slice(all: &[super::layout::Frame], (lo, hi): (u64, u64)) -> Result<Vec<s
 
 /// Parse a frame range `A..B` (inclusive frame numbers).
 pub fn parse_frame_range(s: &str) -> Result<(u64, u64)> {
-    let bad = |what: &str| Error::param("--frames", format!("'{s}': {what} (expected A..B, e.g. 364481..364490)"));
+    let bad = |what: &str| {
+        Error::param(
+            "--frames",
+            format!("'{s}': {what} (expected A..B, e.g. 364481..364490)"),
+        )
+    };
     let (lo, hi) = s.split_once("..").ok_or_else(|| bad("no '..'"))?;
     let lo: u64 = lo.trim().parse().map_err(|_| bad("bad first number"))?;
     let hi: u64 = hi.trim().parse().map_err(|_| bad("bad last number"))?;

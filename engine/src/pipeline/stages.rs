@@ -271,11 +271,15 @@ pub fn gray_to_rgb(g: &crate::orientation::ssim::GrayF32) -> image::RgbImage {
 
 /// Decode a photo as RGB, naming the file on failure.
 pub fn load_photo(path: &Path) -> Result<image::RgbImage> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    load_photo_with(path, &crate::Limits::default())
+}
+
+/// [`load_photo`] within `limits` (file size, declared pixel count: checked
+/// before the pixels are decoded).
+pub fn load_photo_with(path: &Path, limits: &crate::Limits) -> Result<image::RgbImage> {
+    let bytes = limits.read_file(path)?;
     crate::camera::verify_jpeg(&bytes, path)?;
-    image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)
-        .map(|i| i.to_rgb8())
-        .map_err(|e| Error::decode(path, e.to_string()))
+    crate::limits::decode_image(&bytes, image::ImageFormat::Jpeg, path, limits).map(|i| i.to_rgb8())
 }
 
 /// SHA-256 over what the orientation depends on.
@@ -339,7 +343,7 @@ pub fn orient(ctx: &Context, frames: &[Frame], force: bool) -> Result<(Orientati
         evaluations: 0,
         method: "fixed".into(),
     };
-    let photo = load_photo(&g.photo)?;
+    let photo = load_photo_with(&g.photo, &ctx.exp.config.limits)?;
     let texture = ctx.texture()?;
     let scene = crate::orientation::search::Scene {
         intrinsics: g.intrinsics,
@@ -508,6 +512,7 @@ pub fn georef(
         },
         lambda: gc.lambda,
         max_err_px: gc.max_error_px,
+        limits: exp.config.limits,
         ..Default::default()
     };
     let dir = exp.geo_dir();
@@ -547,7 +552,7 @@ pub fn georef(
                 )
                 .with("gcps", gcps.len() as f64));
             }
-            let photo = load_photo(photo_path)?;
+            let photo = load_photo_with(photo_path, &ctx.exp.config.limits)?;
             let g = crate::georef::georeference(&photo, &gcps, &opts)?;
             let id = f.id.to_string();
             crate::georef::write_outputs(&dir, &id, photo_path, &g, &gcps)?;

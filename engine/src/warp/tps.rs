@@ -688,11 +688,17 @@ fn kernel_block_inverse_diagonal(f: &Factored) -> Vec<f64> {
     };
     let xt = lower_triangular_inverse(l.as_view()).transpose();
     let m = xt.ncols();
-    (0..m)
+    // Partial sums over fixed blocks of columns, added in block order: the
+    // result does not depend on the thread count (a rayon fold/reduce
+    // would split the work, and round the sums, differently on 1 and 2
+    // threads, and the outputs must be byte-identical).
+    const COLS: usize = 32;
+    let partials: Vec<Vec<f64>> = (0..m.div_ceil(COLS))
         .into_par_iter()
-        .fold(
-            || (vec![0.0f64; n], vec![0.0f64; n]),
-            |(mut acc, mut col), j| {
+        .map(|b| {
+            let mut acc = vec![0.0f64; n];
+            let mut col = vec![0.0f64; n];
+            for j in b * COLS..((b + 1) * COLS).min(m) {
                 col.iter_mut().for_each(|v| *v = 0.0);
                 col[3..=3 + j].copy_from_slice(&xt.column(j).as_slice()[..=j]);
                 for h in f.refl.iter().rev() {
@@ -701,17 +707,15 @@ fn kernel_block_inverse_diagonal(f: &Factored) -> Vec<f64> {
                 for (a, c) in acc.iter_mut().zip(&col) {
                     *a += c * c;
                 }
-                (acc, col)
-            },
-        )
-        .map(|(acc, _)| acc)
-        .reduce(
-            || vec![0.0f64; n],
-            |mut a, b| {
-                a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-                a
-            },
-        )
+            }
+            acc
+        })
+        .collect();
+    let mut diag = vec![0.0f64; n];
+    for p in &partials {
+        diag.iter_mut().zip(p).for_each(|(x, y)| *x += y);
+    }
+    diag
 }
 
 /// Inverse of a lower-triangular matrix whose strict upper triangle may hold

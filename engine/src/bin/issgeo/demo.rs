@@ -42,7 +42,10 @@ pub fn run(a: DemoArgs) -> Result<()> {
     let t0 = std::time::Instant::now();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
 
-    println!("== 1/2 synthetic timelapse with known truth ({} frames)", a.frames);
+    println!(
+        "== 1/2 synthetic timelapse with known truth ({} frames)",
+        a.frames
+    );
     let synth_dir = a.out.join("synthetic");
     if a.force || !synth_dir.join("exp.toml").exists() {
         let n = a.frames.to_string();
@@ -70,7 +73,10 @@ pub fn run(a: DemoArgs) -> Result<()> {
         frames: None,
     })?;
 
-    println!("\ndemo finished in {:.0} s; outputs:", t0.elapsed().as_secs_f64());
+    println!(
+        "\ndemo finished in {:.0} s; outputs:",
+        t0.elapsed().as_secs_f64()
+    );
     for dir in [&synth_dir, &real_dir] {
         println!("  {}", dir.display());
         for rel in ["geo", "geo2", "report/index.html"] {

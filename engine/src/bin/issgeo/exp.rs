@@ -187,7 +187,11 @@ pub fn summary(status: &StatusFile, frames: &[Frame]) {
 pub fn run_all(a: &ExpArgs) -> Result<()> {
     let opts = run::RunOptions {
         force: a.force,
-        frames: a.frames.as_deref().map(run::parse_frame_range).transpose()?,
+        frames: a
+            .frames
+            .as_deref()
+            .map(run::parse_frame_range)
+            .transpose()?,
     };
     let t = std::time::Instant::now();
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
@@ -207,10 +211,10 @@ pub fn run_all(a: &ExpArgs) -> Result<()> {
     let r = run::run_with(&a.exp, &opts, &mut |frac, msg| {
         bar.set_position((1000.0 * frac).round() as u64);
         bar.set_message(msg.to_string());
-        let stage = msg.split_whitespace().next().unwrap_or("").to_string();
-        if !tty && stage != last {
+        // Without a terminal (logs, batch jobs): one line per step.
+        if !tty && msg != last {
             println!("[{:5.1}%] {msg}", 100.0 * frac);
-            last = stage;
+            last = msg.to_string();
         }
         true
     });
