@@ -18,6 +18,7 @@ check valgrind      /usr/bin/valgrind
 check python3       /usr/bin/python3
 check make          /usr/bin/make
 check binutils      /usr/bin/nm
+check chromium      /usr/bin/chromium   # headless screenshot test of report/index.html
 
 if [ ${#need[@]} -gt 0 ]; then
   echo "setup: installing ${need[*]}" >&2

@@ -129,7 +129,7 @@ fn killed_runs_resume_to_identical_files_and_thread_count_does_not_matter() {
 
     // Killed after the k-th progress line (+ a delay, to land inside a
     // step), then rerun.
-    for (k, delay_ms) in [(3usize, 150u64), (6, 300), (10, 200), (13, 100)] {
+    for (k, delay_ms) in [(3usize, 150u64), (6, 300), (10, 200), (15, 100)] {
         let exp = dir.path().join(format!("killed-{k}"));
         copy_dir(&pristine, &exp);
         let mut child = Command::new(issgeo_bin())
