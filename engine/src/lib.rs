@@ -12,6 +12,7 @@
 #![deny(unsafe_code)]
 
 pub mod camera;
+pub mod download;
 pub mod earth;
 pub mod error;
 pub mod eval;

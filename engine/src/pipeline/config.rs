@@ -37,6 +37,8 @@ pub struct ExperimentConfig {
     pub gcp_grid: crate::gcp::GcpConfig,
     pub gcp_filter: crate::gcp::TimelapseConfig,
     pub georef: GeorefSection,
+    /// Fetching the photos of `[first, last]` missing from `raw/`.
+    pub download: crate::download::DownloadOptions,
 }
 
 /// Which photos belong to the timelapse.
@@ -399,6 +401,17 @@ impl ExperimentConfig {
                 "a fixed pointing needs all of yaw_deg, pitch_deg and roll_deg".into(),
             );
         }
+        match self.download.validate() {
+            Err(Error::Parameter { name, message }) => return bad(&name, message),
+            Err(other) => return Err(other),
+            Ok(()) => {}
+        }
+        if self.download.enabled && (e.mission.is_empty() || e.first == 0 || e.last == 0) {
+            return bad(
+                "download.enabled",
+                "downloading needs experiment.mission, experiment.first and experiment.last".into(),
+            );
+        }
         Ok(())
     }
 
@@ -486,6 +499,8 @@ mod tests {
             ("[camera]\nsensor_mm = [36.0, -1.0]\n", "camera.sensor_mm"),
             ("[orientation]\nyaw_deg = 3.0\n", "orientation.yaw_deg"),
             ("[gcp_grid.model]\ndegree = 7\n", "gcp_grid.model.degree"),
+            ("[download]\njobs = 0\n", "download.jobs"),
+            ("[download]\nenabled = true\n", "download.enabled"),
         ] {
             let e = parse(text).unwrap_err().to_string();
             assert!(e.contains(key), "{text}: {e}");

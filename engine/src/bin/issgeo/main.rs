@@ -5,6 +5,7 @@
 
 mod common;
 mod demo;
+mod download;
 mod exp;
 mod info;
 mod match_cmd;
@@ -32,6 +33,9 @@ struct Cli {
 enum Command {
     /// Run the pipeline on the sample bundled in data/ and say where the outputs are.
     Demo(demo::DemoArgs),
+    /// Fetch photos MISSION-E-FIRST..LAST from the EOL archive (parallel
+    /// with --jobs, retried, verified, complete files skipped).
+    Download(download::DownloadArgs),
     /// Photo metadata, intrinsics, matched TLE and the ISS sub-point.
     Info(info::InfoArgs),
     /// Render the synthetic night view for a photo (or an explicit time and
@@ -70,6 +74,7 @@ fn main() -> std::process::ExitCode {
     }
     let result = match cli.command {
         Command::Demo(a) => demo::run(a),
+        Command::Download(a) => download::run(a, cli.jobs),
         Command::Info(a) => info::run(a),
         Command::Render(a) => render::run(a),
         Command::Orient(a) => orient::run(a),
