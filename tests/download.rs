@@ -463,7 +463,7 @@ fn cli_downloads_summarises_and_fails_when_frames_fail() {
     );
     assert!(
         out.stdout
-            .contains("missing (not on the server): 108 (404), 109 (404)")
+            .contains("missing (not on the server): 108-109 (404)")
     );
     assert!(
         out.stdout

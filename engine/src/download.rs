@@ -246,16 +246,16 @@ impl DownloadReport {
             self.failed(),
             self.elapsed_s
         );
-        let missing: Vec<String> = self
+        let missing: Vec<(u64, u16)> = self
             .frames
             .iter()
             .filter_map(|r| match r.outcome {
-                FrameOutcome::Missing { status } => Some(format!("{} ({status})", r.number)),
+                FrameOutcome::Missing { status } => Some((r.number, status)),
                 _ => None,
             })
             .collect();
         if !missing.is_empty() {
-            s += &format!("\nmissing (not on the server): {}", missing.join(", "));
+            s += &format!("\nmissing (not on the server): {}", runs(&missing));
         }
         for r in &self.frames {
             if let FrameOutcome::Failed { reason, attempts } = &r.outcome {
@@ -267,6 +267,28 @@ impl DownloadReport {
         }
         s
     }
+}
+
+/// `(number, status)` pairs (ascending) as "3-7 (404), 9 (410)": runs of
+/// consecutive numbers with one status, so a gap of hundreds stays one line.
+fn runs(items: &[(u64, u16)]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < items.len() {
+        let (start, status) = items[i];
+        let mut j = i;
+        while j + 1 < items.len() && items[j + 1] == (items[j].0 + 1, status) {
+            j += 1;
+        }
+        let end = items[j].0;
+        parts.push(if end == start {
+            format!("{start} ({status})")
+        } else {
+            format!("{start}-{end} ({status})")
+        });
+        i = j + 1;
+    }
+    parts.join(", ")
 }
 
 /// Passed to the progress callback after each frame.
@@ -797,6 +819,23 @@ mod tests {
         // Retry-After raises the wait, the cap still holds.
         assert_eq!(backoff_s(&o, 5, 0, Some(7.0)), 7.0);
         assert_eq!(backoff_s(&o, 5, 0, Some(1e6)), 20.0);
+    }
+
+    #[test]
+    fn missing_numbers_are_listed_as_runs() {
+        assert_eq!(
+            runs(&[
+                (3, 404),
+                (4, 404),
+                (5, 404),
+                (6, 410),
+                (9, 404),
+                (11, 404),
+                (12, 404)
+            ]),
+            "3-5 (404), 6 (410), 9 (404), 11-12 (404)"
+        );
+        assert_eq!(runs(&[]), "");
     }
 
     #[test]
