@@ -25,6 +25,47 @@ pub struct RunOptions {
     pub frames: Option<(u64, u64)>,
 }
 
+/// With `[download] enabled`, fetch the photos of `[experiment] first..last`
+/// (or of the slice) that are not complete in `raw/` yet. Frames that
+/// cannot be fetched are only reported: they become `missing` frames.
+fn download_missing(
+    exp: &Experiment,
+    slice: Option<(u64, u64)>,
+    progress: &mut dyn FnMut(f64, &str) -> bool,
+) -> Result<()> {
+    let cfg = &exp.config;
+    if !cfg.download.enabled {
+        return Ok(());
+    }
+    let (mut first, mut last) = (cfg.experiment.first, cfg.experiment.last);
+    if let Some((lo, hi)) = slice {
+        first = first.max(lo);
+        last = last.min(hi);
+    }
+    if first > last {
+        return Ok(());
+    }
+    let raw = exp.raw_dir();
+    let mut cancelled = false;
+    let report = crate::download::download_range(
+        &cfg.download,
+        &cfg.experiment.mission,
+        first,
+        last,
+        &raw,
+        &mut |p| {
+            let go = progress(0.0, &format!("download {}/{} (frame {})", p.done, p.total, p.frame.number));
+            cancelled |= !go;
+            go
+        },
+    )?;
+    if cancelled {
+        return Err(Error::cancelled("stopped while downloading"));
+    }
+    progress(0.0, &format!("download {}", report.summary().lines().next().unwrap_or("")));
+    Ok(())
+}
+
 /// Whether `clock.json` exists and is newer than the timelapse's photos,
 /// `orientation.json` and the configuration.
 fn clock_up_to_date(ctx: &Context, frames: &[super::layout::Frame]) -> bool {
@@ -72,6 +113,7 @@ pub fn run_with(
 ) -> Result<RunSummary> {
     let force = opts.force;
     let exp = Experiment::open(exp_path)?;
+    download_missing(&exp, opts.frames, progress)?;
     let all_frames = exp.frames()?;
     let frames = match opts.frames {
         None => all_frames.clone(),
