@@ -206,11 +206,42 @@ pub fn read_photo_info_from_bytes(bytes: &[u8], name: &Path) -> Result<PhotoInfo
 ///
 /// `name` is only used in error messages.
 pub fn verify_jpeg(bytes: &[u8], name: &Path) -> Result<()> {
+    use image::ImageDecoder;
     check_jpeg_structure(bytes, name)?;
     let decoder = image::codecs::jpeg::JpegDecoder::new(Cursor::new(bytes))
         .map_err(|e| Error::decode(name, format!("JPEG header: {e}")))?;
+    // `JpegDecoder` alone applies no limits: without this check a few
+    // hundred bytes declaring 65535×65535 pixels allocate 12.9 GB (see
+    // docs/fuzzing.md).
+    check_decode_size(decoder.total_bytes(), name)?;
     image::DynamicImage::from_decoder(decoder)
         .map_err(|e| Error::decode(name, format!("JPEG data: {e}")))?;
+    Ok(())
+}
+
+/// Most bytes a photo may decode to: 512 MiB, the `image` crate's default
+/// limit, is 178 megapixels of 8-bit RGB (the largest ISS cameras give
+/// 46 megapixels).
+pub const MAX_PHOTO_DECODE_BYTES: u64 = 512 << 20;
+
+/// The `image` limits for decoding a photo ([`MAX_PHOTO_DECODE_BYTES`]).
+pub fn photo_decode_limits() -> image::Limits {
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(MAX_PHOTO_DECODE_BYTES);
+    limits
+}
+
+/// `Error::Limits` when a decoded photo would need more than
+/// [`MAX_PHOTO_DECODE_BYTES`] (`total_bytes` as the decoder declares it).
+fn check_decode_size(total_bytes: u64, name: &Path) -> Result<()> {
+    if total_bytes > MAX_PHOTO_DECODE_BYTES {
+        return Err(Error::Limits {
+            message: format!(
+                "{}: the JPEG declares {total_bytes} bytes of pixels, over the limit of {MAX_PHOTO_DECODE_BYTES}",
+                name.display()
+            ),
+        });
+    }
     Ok(())
 }
 
@@ -218,6 +249,22 @@ pub fn verify_jpeg(bytes: &[u8], name: &Path) -> Result<()> {
 /// to reject a truncated file before a lenient decoder pads it with grey.
 pub fn check_jpeg_structure(bytes: &[u8], name: &Path) -> Result<()> {
     check_jpeg_markers(bytes).map_err(|m| Error::decode(name, m))
+}
+
+/// `jpg` with the size in its frame header replaced by `w`×`h` (the
+/// entropy-coded data left as is): a JPEG that declares more than it holds.
+#[cfg(test)]
+pub(crate) fn jpeg_with_declared_size(jpg: &[u8], w: u16, h: u16) -> Vec<u8> {
+    let mut out = jpg.to_vec();
+    // Walk the segments (an EXIF thumbnail inside APP1 has its own SOF).
+    let mut sof = 2;
+    while !(0xC0..=0xC2).contains(&out[sof + 1]) {
+        sof += 2 + usize::from(u16::from_be_bytes([out[sof + 2], out[sof + 3]]));
+    }
+    // FF Cn, length (2), precision (1), height (2), width (2).
+    out[sof + 5..sof + 7].copy_from_slice(&h.to_be_bytes());
+    out[sof + 7..sof + 9].copy_from_slice(&w.to_be_bytes());
+    out
 }
 
 /// The JPEG's stored pixel size from its frame header.
@@ -818,6 +865,34 @@ mod tests {
         assert_eq!(info.model.as_deref(), Some("NIKON D5"));
         assert_eq!(info.iso, Some(6400));
         assert_eq!(info.exposure_s, Some(0.25));
+    }
+
+    #[test]
+    fn huge_declared_size_is_a_limits_error_not_an_allocation() {
+        // A small, complete JPEG whose frame header claims 65000×65000 px:
+        // the marker walk passes, and the decode would need 12.7 GB.
+        let jpg = synthetic_jpeg(24, 16, &[]);
+        let huge = jpeg_with_declared_size(&jpg, 65_000, 65_000);
+        match verify_jpeg(&huge, &name()) {
+            Err(e @ Error::Limits { .. }) => {
+                let msg = e.to_string();
+                assert!(
+                    msg.contains("synthetic.jpg"),
+                    "the message names the file: {msg}"
+                );
+            }
+            other => panic!("expected Error::Limits, got {other:?}"),
+        }
+        assert!(matches!(
+            read_photo_info_from_bytes(&huge, &name()),
+            Err(Error::Limits { .. })
+        ));
+        // The limit is on memory: exactly the limit passes, one byte more not.
+        assert!(check_decode_size(MAX_PHOTO_DECODE_BYTES, &name()).is_ok());
+        assert!(matches!(
+            check_decode_size(MAX_PHOTO_DECODE_BYTES + 1, &name()),
+            Err(Error::Limits { .. })
+        ));
     }
 
     #[test]

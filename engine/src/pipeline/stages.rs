@@ -249,10 +249,24 @@ pub fn gray_to_rgb(g: &crate::orientation::ssim::GrayF32) -> image::RgbImage {
 /// Decode a photo as RGB, naming the file on failure.
 pub fn load_photo(path: &Path) -> Result<image::RgbImage> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    crate::camera::verify_jpeg(&bytes, path)?;
-    image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg)
-        .map(|i| i.to_rgb8())
-        .map_err(|e| Error::decode(path, e.to_string()))
+    load_photo_bytes(&bytes, path)
+}
+
+/// [`load_photo`] on a file already in memory; `name` is used in error
+/// messages. The decode runs under [`crate::camera::exif::photo_decode_limits`]:
+/// a JPEG declaring more pixels than that is `Error::Limits`, not an
+/// allocation.
+pub fn load_photo_bytes(bytes: &[u8], name: &Path) -> Result<image::RgbImage> {
+    crate::camera::verify_jpeg(bytes, name)?;
+    let mut reader =
+        image::ImageReader::with_format(std::io::Cursor::new(bytes), image::ImageFormat::Jpeg);
+    reader.limits(crate::camera::exif::photo_decode_limits());
+    reader.decode().map(|i| i.to_rgb8()).map_err(|e| match e {
+        image::ImageError::Limits(l) => Error::Limits {
+            message: format!("{}: {l}", name.display()),
+        },
+        other => Error::decode(name, other.to_string()),
+    })
 }
 
 /// SHA-256 over what the orientation depends on.
@@ -578,4 +592,29 @@ pub fn georef(
         report(status, f, s, &mut progress, "georef")?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::repo_data;
+
+    #[test]
+    fn load_photo_bytes_decodes_a_photo_and_refuses_a_huge_declared_size() {
+        let path = repo_data("photos/ISS067-E-364481.JPG");
+        let bytes = std::fs::read(&path).unwrap();
+        let from_file = load_photo(&path).unwrap();
+        let from_bytes = load_photo_bytes(&bytes, &path).unwrap();
+        assert_eq!(from_file.dimensions(), from_bytes.dimensions());
+        assert!(
+            from_file == from_bytes,
+            "same pixels from the file and the bytes"
+        );
+        // The frame header claims 60000×60000 px (10.8 GB of RGB).
+        let huge = crate::camera::exif::jpeg_with_declared_size(&bytes, 60_000, 60_000);
+        match load_photo_bytes(&huge, Path::new("huge.JPG")) {
+            Err(e @ Error::Limits { .. }) => assert!(e.to_string().contains("huge.JPG"), "{e}"),
+            other => panic!("expected Error::Limits, got {other:?}"),
+        }
+    }
 }
