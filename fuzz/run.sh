@@ -2,7 +2,8 @@
 # Run one issgeo fuzz target (see docs/fuzzing.md).
 #   fuzz/run.sh TARGET [SECONDS] [extra libFuzzer flags...]
 # New corpus entries go to a scratch directory (the first corpus dir), so the
-# committed seeds in fuzz/corpus/TARGET stay small; crashes go to
+# committed seeds in fuzz/corpus/TARGET stay small; fuzz/regressions is
+# replayed by every target; crashes go to
 # fuzz/artifacts/TARGET/. The instrumented build uses its own target dir
 # (default /work/target-fuzz): it never shares the engine's build.
 set -eu
@@ -23,6 +24,6 @@ export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-/work/target-fuzz}
 export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-1}
 cd "$here"
 # -a: debug assertions (integer overflow checks) in the whole build.
-exec nice -n "${NICE:-10}" cargo +nightly fuzz run -a "$target" "$scratch" "corpus/$target" -- \
+exec nice -n "${NICE:-10}" cargo +nightly fuzz run -a "$target" "$scratch" "corpus/$target" regressions -- \
   -max_total_time="$seconds" -rss_limit_mb=4096 -max_len="$max_len" -timeout=30 \
   -print_final_stats=1 "$@"
