@@ -278,8 +278,26 @@ pub fn load_photo(path: &Path) -> Result<image::RgbImage> {
 /// before the pixels are decoded).
 pub fn load_photo_with(path: &Path, limits: &crate::Limits) -> Result<image::RgbImage> {
     let bytes = limits.read_file(path)?;
-    crate::camera::verify_jpeg(&bytes, path)?;
-    crate::limits::decode_image(&bytes, image::ImageFormat::Jpeg, path, limits).map(|i| i.to_rgb8())
+    load_photo_bytes_with(&bytes, path, limits)
+}
+
+/// [`load_photo`] on a file already in memory; `name` is used in error
+/// messages. [`crate::camera::verify_jpeg`] decodes under
+/// [`crate::camera::exif::photo_decode_limits`] and the decode under the
+/// default [`crate::Limits`]: a JPEG declaring more pixels than either
+/// allows is `Error::Limits`, not an allocation.
+pub fn load_photo_bytes(bytes: &[u8], name: &Path) -> Result<image::RgbImage> {
+    load_photo_bytes_with(bytes, name, &crate::Limits::default())
+}
+
+/// [`load_photo_bytes`] within `limits`.
+pub fn load_photo_bytes_with(
+    bytes: &[u8],
+    name: &Path,
+    limits: &crate::Limits,
+) -> Result<image::RgbImage> {
+    crate::camera::verify_jpeg(bytes, name)?;
+    crate::limits::decode_image(bytes, image::ImageFormat::Jpeg, name, limits).map(|i| i.to_rgb8())
 }
 
 /// SHA-256 over what the orientation depends on.
@@ -609,4 +627,29 @@ pub fn georef(
         report(status, f, s, &mut progress, "georef")?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testing::repo_data;
+
+    #[test]
+    fn load_photo_bytes_decodes_a_photo_and_refuses_a_huge_declared_size() {
+        let path = repo_data("photos/ISS067-E-364481.JPG");
+        let bytes = std::fs::read(&path).unwrap();
+        let from_file = load_photo(&path).unwrap();
+        let from_bytes = load_photo_bytes(&bytes, &path).unwrap();
+        assert_eq!(from_file.dimensions(), from_bytes.dimensions());
+        assert!(
+            from_file == from_bytes,
+            "same pixels from the file and the bytes"
+        );
+        // The frame header claims 60000×60000 px (10.8 GB of RGB).
+        let huge = crate::camera::exif::jpeg_with_declared_size(&bytes, 60_000, 60_000);
+        match load_photo_bytes(&huge, Path::new("huge.JPG")) {
+            Err(e @ Error::Limits { .. }) => assert!(e.to_string().contains("huge.JPG"), "{e}"),
+            other => panic!("expected Error::Limits, got {other:?}"),
+        }
+    }
 }
