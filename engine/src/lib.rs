@@ -15,6 +15,7 @@ pub mod camera;
 pub mod earth;
 pub mod error;
 pub mod eval;
+pub mod flow;
 pub mod gcp;
 pub mod georef;
 pub mod io;
