@@ -121,48 +121,60 @@ pub fn expand(img: &Plane, basis: &PolyBasis) -> Vec<Coeffs> {
                 for k in 0..taps {
                     let (t0, t1, t2) = (basis.g[k], basis.tg[k], basis.ttg[k]);
                     let src = &pad[k..k + w];
-                    for x in 0..w {
-                        let v = src[x];
-                        o0[x] += t0 * v;
-                        o1[x] += t1 * v;
-                        o2[x] += t2 * v;
+                    for (((a, b), c), &v) in
+                        o0.iter_mut().zip(o1.iter_mut()).zip(o2.iter_mut()).zip(src)
+                    {
+                        *a += t0 * v;
+                        *b += t1 * v;
+                        *c += t2 * v;
                     }
                 }
             },
         );
-    // Column pass and solve.
+    // Column pass and solve. The six accumulators are separate rows
+    // (structure of arrays) so that the inner loops vectorise.
     let mut out = vec![[0.0f32; 5]; w * h];
     out.par_chunks_mut(w).enumerate().for_each_init(
-        || vec![[0.0f32; 6]; w],
+        || vec![0.0f32; 6 * w],
         |acc, (y, row)| {
-            acc.fill([0.0; 6]);
+            acc.fill(0.0);
+            let (p1, rest) = acc.split_at_mut(w);
+            let (px, rest) = rest.split_at_mut(w);
+            let (py, rest) = rest.split_at_mut(w);
+            let (pxx, rest) = rest.split_at_mut(w);
+            let (pyy, pxy) = rest.split_at_mut(w);
             for k in 0..taps {
                 let yy = (y + k).saturating_sub(n).min(h - 1);
                 let (t0, t1, t2) = (basis.g[k], basis.tg[k], basis.ttg[k]);
                 let r0 = &h0[yy * w..(yy + 1) * w];
                 let r1 = &h1[yy * w..(yy + 1) * w];
                 let r2 = &h2[yy * w..(yy + 1) * w];
-                for x in 0..w {
-                    let (v0, v1, v2) = (r0[x], r1[x], r2[x]);
-                    let a = &mut acc[x];
-                    a[0] += t0 * v0; // Σ w f
-                    a[1] += t0 * v1; // Σ w x f
-                    a[2] += t1 * v0; // Σ w y f
-                    a[3] += t0 * v2; // Σ w x² f
-                    a[4] += t2 * v0; // Σ w y² f
-                    a[5] += t1 * v1; // Σ w x y f
+                // Σ w f, Σ w y f, Σ w y² f from the plain row correlation.
+                for (((a, b), c), &v) in
+                    p1.iter_mut().zip(py.iter_mut()).zip(pyy.iter_mut()).zip(r0)
+                {
+                    *a += t0 * v;
+                    *b += t1 * v;
+                    *c += t2 * v;
+                }
+                // Σ w x f, Σ w x y f from the x-weighted one.
+                for ((a, b), &v) in px.iter_mut().zip(pxy.iter_mut()).zip(r1) {
+                    *a += t0 * v;
+                    *b += t1 * v;
+                }
+                // Σ w x² f.
+                for (a, &v) in pxx.iter_mut().zip(r2) {
+                    *a += t0 * v;
                 }
             }
-            for (o, a) in row.iter_mut().zip(acc.iter()) {
-                let [p1, px, py, pxx, pyy, pxy] = *a;
-                let r11 = basis.a11_row;
-                let r22 = basis.a22_row;
+            let (r11, r22) = (basis.a11_row, basis.a22_row);
+            for (x, o) in row.iter_mut().enumerate() {
                 *o = [
-                    px * basis.inv_b,
-                    py * basis.inv_b,
-                    r11[0] * p1 + r11[1] * pxx + r11[2] * pyy,
-                    r22[0] * p1 + r22[1] * pxx + r22[2] * pyy,
-                    pxy * basis.inv_a12,
+                    px[x] * basis.inv_b,
+                    py[x] * basis.inv_b,
+                    r11[0] * p1[x] + r11[1] * pxx[x] + r11[2] * pyy[x],
+                    r22[0] * p1[x] + r22[1] * pxx[x] + r22[2] * pyy[x],
+                    pxy[x] * basis.inv_a12,
                 ];
             }
         },
