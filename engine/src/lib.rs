@@ -16,6 +16,7 @@ pub mod download;
 pub mod earth;
 pub mod error;
 pub mod eval;
+pub mod flow;
 pub mod gcp;
 pub mod georef;
 pub mod io;
