@@ -336,8 +336,9 @@ impl StatusFile {
         })
     }
 
-    /// Merge the frames set since the last save into the file at `path`
-    /// (other frames on disk are kept), under an exclusive lock on
+    /// Merge the frames set since the last save (all frames, when not
+    /// opened with [`StatusFile::open`]) into the file at `path` (other
+    /// frames on disk are kept), under an exclusive lock on
     /// `<path>.lock`, written atomically.
     pub fn save(&mut self, path: &Path) -> Result<()> {
         let lock_path = path.with_extension("json.lock");
@@ -349,10 +350,18 @@ impl StatusFile {
             .map_err(|e| Error::io(&lock_path, e))?;
         lock.lock().map_err(|e| Error::io(&lock_path, e))?;
         let mut on_disk = StatusFile::load(path)?;
-        for k in &self.dirty {
-            if let Some(s) = self.frames.get(k) {
-                on_disk.frames.insert(k.clone(), s.clone());
+        if self.autosave.is_some() {
+            for k in &self.dirty {
+                if let Some(s) = self.frames.get(k) {
+                    on_disk.frames.insert(k.clone(), s.clone());
+                }
             }
+        } else {
+            // Not opened for autosave (built in memory or `load`ed): every
+            // frame it holds is written.
+            on_disk
+                .frames
+                .extend(self.frames.iter().map(|(k, v)| (k.clone(), v.clone())));
         }
         let text = serde_json::to_string_pretty(&on_disk)
             .map_err(|e| Error::param("status.json", e.to_string()))?;
