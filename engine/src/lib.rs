@@ -23,6 +23,7 @@ pub mod orbit;
 pub mod orientation;
 pub mod pipeline;
 pub mod raycast;
+pub mod refine;
 pub mod render;
 pub mod simulate;
 #[doc(hidden)]

@@ -37,6 +37,8 @@ pub struct ExperimentConfig {
     pub gcp_grid: crate::gcp::GcpConfig,
     pub gcp_filter: crate::gcp::TimelapseConfig,
     pub georef: GeorefSection,
+    pub viirs: super::refine::ViirsSection,
+    pub flow: super::refine::FlowSection,
 }
 
 /// Which photos belong to the timelapse.
@@ -398,6 +400,12 @@ impl ExperimentConfig {
                 "orientation.yaw_deg",
                 "a fixed pointing needs all of yaw_deg, pitch_deg and roll_deg".into(),
             );
+        }
+        for (key, r) in [
+            ("viirs", self.viirs.validate()),
+            ("flow", self.flow.validate()),
+        ] {
+            r.map_err(|e| Error::decode_at(path, key.to_string(), e.to_string()))?;
         }
         Ok(())
     }

@@ -6,11 +6,13 @@
 //! - [`layout`]: the folder, frame discovery, `status.json`.
 //! - [`context`]: what every stage loads once (ephemeris, texture, Earth).
 //! - [`stages`]: orient, simulate, match (GCPs), georef, eval.
+//! - [`refine`]: VIIRS subset, optical flow, corrected GCPs, second georeferencing.
 
 pub mod config;
 pub mod context;
 pub mod layout;
 pub mod matching;
+pub mod refine;
 pub mod run;
 pub mod stages;
 

@@ -9,6 +9,7 @@ mod exp;
 mod info;
 mod match_cmd;
 mod orient;
+mod refine;
 mod render;
 mod synth;
 
@@ -53,6 +54,9 @@ enum Command {
     Match(match_cmd::MatchArgs),
     /// First georeferencing of an experiment: geo/<id>_rect.tif, .vrt, pixel mapping.
     Georef(exp::ExpArgs),
+    /// VIIRS refinement of an experiment (paper §2.8): reference subsets, optical flow,
+    /// corrected GCPs (gcps/<id>_corrected.points) and the second georeferencing (geo2/).
+    Refine(exp::ExpArgs),
     /// Every stage of an experiment in order (orient, simulate, match, georef).
     Run(exp::ExpArgs),
 }
@@ -79,6 +83,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(a) => synth::eval(a),
         Command::Match(a) => match_cmd::run(a, cli.jobs.unwrap_or(0)),
         Command::Georef(a) => exp::georef(&a),
+        Command::Refine(a) => refine::run(&a),
         Command::Run(a) => exp::run_all(&a),
     };
     match result {
