@@ -40,6 +40,8 @@ pub struct ExperimentConfig {
     pub limits: crate::limits::Limits,
     /// Fetching the photos of `[first, last]` missing from `raw/`.
     pub download: crate::download::DownloadOptions,
+    pub viirs: super::refine::ViirsSection,
+    pub flow: super::refine::FlowSection,
 }
 
 /// Which photos belong to the timelapse.
@@ -421,6 +423,11 @@ impl ExperimentConfig {
                 "download.enabled",
                 "downloading needs experiment.mission, experiment.first and experiment.last".into(),
             );
+        for (key, r) in [
+            ("viirs", self.viirs.validate()),
+            ("flow", self.flow.validate()),
+        ] {
+            r.map_err(|e| Error::decode_at(path, key.to_string(), e.to_string()))?;
         }
         Ok(())
     }
