@@ -528,7 +528,10 @@ pub fn refine(
         let rect = exp.rect_tif(&f.id);
         let points = exp.points(&f.id);
         let inputs: Vec<&Path> = vec![photo, &points, &rect, &reference, &exp.config_path];
-        let done = up_to_date(&corrected_points(exp, &f.id), &inputs)
+        // Outputs newer than their inputs, and a record of this stage: a
+        // run killed between the two redoes the frame.
+        let done = status.done_at(&f.id, "refine")
+            && up_to_date(&corrected_points(exp, &f.id), &inputs)
             && (!do_second
                 || up_to_date(
                     &crate::georef::output_paths(&geo2_dir(exp), &f.id.to_string()).rect_tif,

@@ -9,9 +9,9 @@ use super::{matching, stages};
 use crate::{Error, Result};
 
 /// Share of the whole run each stage reports (orient, simulate, match,
-/// georef); the match stage counts twice when the clock offset is
-/// estimated (a second simulate + match pass uses it).
-const WEIGHTS: [f64; 4] = [0.15, 0.1, 0.45, 0.3];
+/// georef, refine); simulate and match count twice when the clock offset
+/// is estimated (a second simulate + match pass uses it).
+const WEIGHTS: [f64; 5] = [0.15, 0.1, 0.4, 0.2, 0.15];
 
 /// What to run.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -154,7 +154,8 @@ pub fn run_with(
     let clock_pass = estimate && (force || !clock_fresh);
     let passes = if clock_pass { 2 } else { 1 };
     let n = frames.len().max(1) as f64;
-    let total: f64 = WEIGHTS[0] + (WEIGHTS[1] + WEIGHTS[2]) * passes as f64 + WEIGHTS[3];
+    let total: f64 =
+        WEIGHTS[0] + (WEIGHTS[1] + WEIGHTS[2]) * passes as f64 + WEIGHTS[3] + WEIGHTS[4];
     let mut done = 0.0f64;
     let result = (|| -> Result<()> {
         say(progress, done / total, "orient")?;
@@ -208,6 +209,19 @@ pub fn run_with(
                 &format!("georef {}", f.id),
             )
         })?;
+        done += WEIGHTS[3];
+        if ctx.exp.config.flow.enabled {
+            say(progress, done / total, "refine")?;
+            let mut k = 0.0;
+            let base = done;
+            super::refine::refine(&ctx, &frames, &mut status, force, |f, _| {
+                k += 1.0;
+                progress(
+                    ((base + WEIGHTS[4] * k / n) / total).min(1.0),
+                    &format!("refine {}", f.id),
+                )
+            })?;
+        }
         say(progress, 1.0, "done")?;
         Ok(())
     })();
