@@ -423,6 +423,7 @@ impl ExperimentConfig {
                 "download.enabled",
                 "downloading needs experiment.mission, experiment.first and experiment.last".into(),
             );
+        }
         for (key, r) in [
             ("viirs", self.viirs.validate()),
             ("flow", self.flow.validate()),

@@ -54,7 +54,10 @@ fn download_missing(
         last,
         &raw,
         &mut |p| {
-            let go = progress(0.0, &format!("download {}/{} (frame {})", p.done, p.total, p.frame.number));
+            let go = progress(
+                0.0,
+                &format!("download {}/{} (frame {})", p.done, p.total, p.frame.number),
+            );
             cancelled |= !go;
             go
         },
@@ -62,7 +65,10 @@ fn download_missing(
     if cancelled {
         return Err(Error::cancelled("stopped while downloading"));
     }
-    progress(0.0, &format!("download {}", report.summary().lines().next().unwrap_or("")));
+    progress(
+        0.0,
+        &format!("download {}", report.summary().lines().next().unwrap_or("")),
+    );
     Ok(())
 }
 
