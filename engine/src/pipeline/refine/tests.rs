@@ -315,8 +315,16 @@ fn a_known_smooth_error_of_the_first_georeferencing_is_recovered_and_halved() {
     assert_eq!(v.geotransform, grid1.geotransform());
     // A second run finds everything up to date.
     let (ctx, frames, mut status) = open(&s.root);
-    refine(&ctx, &frames, &mut status, false, |_, _| true).unwrap();
-    assert!(status.frames[ID].metrics.contains_key("skipped"));
+    let before = status.frames[ID].clone();
+    let mut skipped = false;
+    refine(&ctx, &frames, &mut status, false, |_, st| {
+        skipped |= st.metrics.contains_key("skipped");
+        true
+    })
+    .unwrap();
+    assert!(skipped, "the second run should skip the frame");
+    // The record of the run that did the work is kept.
+    assert_eq!(status.frames[ID], before);
 }
 
 #[test]
