@@ -15,6 +15,7 @@ pub mod camera;
 pub mod earth;
 pub mod error;
 pub mod eval;
+pub mod export;
 pub mod gcp;
 pub mod georef;
 pub mod io;
@@ -24,6 +25,7 @@ pub mod orientation;
 pub mod pipeline;
 pub mod raycast;
 pub mod render;
+pub mod report;
 pub mod simulate;
 #[doc(hidden)]
 pub mod testing;

@@ -8,6 +8,7 @@
 
 pub mod atomic;
 pub mod dem;
+pub mod mosaic;
 pub mod raster;
 pub mod vrt;
 

@@ -37,6 +37,8 @@ pub struct ExperimentConfig {
     pub gcp_grid: crate::gcp::GcpConfig,
     pub gcp_filter: crate::gcp::TimelapseConfig,
     pub georef: GeorefSection,
+    pub qc: QcSection,
+    pub export: ExportSection,
 }
 
 /// Which photos belong to the timelapse.
@@ -288,6 +290,86 @@ impl Default for GeorefSection {
     }
 }
 
+/// Quality control of the georeferenced frames (`pipeline::qc`). Each
+/// metric has two thresholds: past `*_low` a frame is low-confidence, past
+/// `*_reject` it is rejected; the status reason names the metric, its value
+/// and the threshold. A metric that is not available for a frame (no
+/// `.points` file, no NCC because the reference was dark…) is not judged.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QcSection {
+    /// Run the quality control at all.
+    pub enabled: bool,
+    /// Matcher RANSAC inliers between photo and render.
+    pub min_inliers_low: f64,
+    pub min_inliers_reject: f64,
+    /// Area of the convex hull of the inliers / photo area (spread over the
+    /// image: matches in one corner do not constrain the rest).
+    pub min_hull_fraction_low: f64,
+    pub min_hull_fraction_reject: f64,
+    /// RMS of the camera fit to the matches, photo px.
+    pub max_fit_rms_px_low: f64,
+    pub max_fit_rms_px_reject: f64,
+    /// RMS of the leave-one-out check-point residuals of the enabled GCPs
+    /// (the `.points` file's `residual` column), photo px.
+    pub max_loo_rms_px_low: f64,
+    pub max_loo_rms_px_reject: f64,
+    /// SSIM between the photo and a render through the frame's fitted
+    /// camera, both at `ssim_long_side` px (0 = do not render).
+    pub ssim_long_side: u32,
+    pub min_ssim_low: f64,
+    pub min_ssim_reject: f64,
+    /// Log-luminance NCC of the rectified frame against the night-lights
+    /// reference (the georef stage's `ncc_viirs`).
+    pub min_ncc_low: f64,
+    pub min_ncc_reject: f64,
+}
+
+impl Default for QcSection {
+    fn default() -> Self {
+        QcSection {
+            enabled: true,
+            min_inliers_low: 30.0,
+            min_inliers_reject: 8.0,
+            min_hull_fraction_low: 0.10,
+            min_hull_fraction_reject: 0.02,
+            max_fit_rms_px_low: 3.0,
+            max_fit_rms_px_reject: 10.0,
+            max_loo_rms_px_low: 5.0,
+            max_loo_rms_px_reject: 25.0,
+            ssim_long_side: 512,
+            min_ssim_low: 0.10,
+            min_ssim_reject: 0.0,
+            min_ncc_low: 0.10,
+            min_ncc_reject: -0.2,
+        }
+    }
+}
+
+/// What the export writes after QC: the mosaic of the accepted frames, the
+/// camera scene for Blender, the HTML report.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExportSection {
+    /// Also put low-confidence frames in `geo/mosaic.vrt` (rejected frames
+    /// never are).
+    pub mosaic_low_confidence: bool,
+    /// Also write `geo/mosaic_cog.tif`, a Cloud-Optimised GeoTIFF of the mosaic.
+    pub cog: bool,
+    /// Width of the report's thumbnails, px.
+    pub thumbnail_px: u32,
+}
+
+impl Default for ExportSection {
+    fn default() -> Self {
+        ExportSection {
+            mosaic_low_confidence: false,
+            cog: false,
+            thumbnail_px: 320,
+        }
+    }
+}
+
 impl ExperimentConfig {
     /// Parse a TOML text; `path` names the file in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<ExperimentConfig> {
@@ -386,6 +468,49 @@ impl ExperimentConfig {
         }
         if self.refine.max_rounds == 0 {
             return bad("refine.max_rounds", "must be ≥ 1".into());
+        }
+        let q = &self.qc;
+        for (key, low, reject, higher_is_better) in [
+            (
+                "qc.min_inliers_low",
+                q.min_inliers_low,
+                q.min_inliers_reject,
+                true,
+            ),
+            (
+                "qc.min_hull_fraction_low",
+                q.min_hull_fraction_low,
+                q.min_hull_fraction_reject,
+                true,
+            ),
+            (
+                "qc.max_fit_rms_px_low",
+                q.max_fit_rms_px_low,
+                q.max_fit_rms_px_reject,
+                false,
+            ),
+            (
+                "qc.max_loo_rms_px_low",
+                q.max_loo_rms_px_low,
+                q.max_loo_rms_px_reject,
+                false,
+            ),
+            ("qc.min_ssim_low", q.min_ssim_low, q.min_ssim_reject, true),
+            ("qc.min_ncc_low", q.min_ncc_low, q.min_ncc_reject, true),
+        ] {
+            if !(low.is_finite() && reject.is_finite()) {
+                return bad(key, format!("{low} / {reject} must be numbers"));
+            }
+            // The low-confidence threshold must be the milder one.
+            if (higher_is_better && low < reject) || (!higher_is_better && low > reject) {
+                return bad(
+                    key,
+                    format!("{low} is stricter than no-worse-than {reject} of its *_reject twin"),
+                );
+            }
+        }
+        if self.export.thumbnail_px < 16 {
+            return bad("export.thumbnail_px", "must be ≥ 16".into());
         }
         let fixed = [
             self.orientation.yaw_deg,
@@ -486,6 +611,11 @@ mod tests {
             ("[camera]\nsensor_mm = [36.0, -1.0]\n", "camera.sensor_mm"),
             ("[orientation]\nyaw_deg = 3.0\n", "orientation.yaw_deg"),
             ("[gcp_grid.model]\ndegree = 7\n", "gcp_grid.model.degree"),
+            ("[qc]\nmin_inliers_low = 5.0\n", "qc.min_inliers_low"),
+            ("[qc]\nmax_loo_rms_px_low = 50.0\n", "qc.max_loo_rms_px_low"),
+            ("[export]\nthumbnail_px = 4\n", "export.thumbnail_px"),
+            ("[qc]\nmin_inliers_low = 5.0\n", "qc.min_inliers_low"),
+            ("[qc]\nmax_loo_rms_px_low = 50.0\n", "qc.max_loo_rms_px_low"),
         ] {
             let e = parse(text).unwrap_err().to_string();
             assert!(e.contains(key), "{text}: {e}");

@@ -277,7 +277,9 @@ pub fn stage_rank(stage: &str) -> u8 {
         "simulate" => 2,
         "match" => 3,
         "georef" => 4,
-        _ => 5,
+        "refine" => 5,
+        "qc" => 6,
+        _ => 7,
     }
 }
 

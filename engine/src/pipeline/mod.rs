@@ -6,11 +6,13 @@
 //! - [`layout`]: the folder, frame discovery, `status.json`.
 //! - [`context`]: what every stage loads once (ephemeris, texture, Earth).
 //! - [`stages`]: orient, simulate, match (GCPs), georef, eval.
+//! - [`qc`]: quality control of the georeferenced frames.
 
 pub mod config;
 pub mod context;
 pub mod layout;
 pub mod matching;
+pub mod qc;
 pub mod run;
 pub mod stages;
 

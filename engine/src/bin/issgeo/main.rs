@@ -10,6 +10,7 @@ mod info;
 mod match_cmd;
 mod orient;
 mod render;
+mod report;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -55,6 +56,9 @@ enum Command {
     Georef(exp::ExpArgs),
     /// Every stage of an experiment in order (orient, simulate, match, georef).
     Run(exp::ExpArgs),
+    /// Quality control, mosaic (geo/mosaic.vrt), camera scene (scene/scene.json)
+    /// and HTML report (report/index.html) from what the stages wrote.
+    Report(report::ReportArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -80,6 +84,7 @@ fn main() -> std::process::ExitCode {
         Command::Match(a) => match_cmd::run(a, cli.jobs.unwrap_or(0)),
         Command::Georef(a) => exp::georef(&a),
         Command::Run(a) => exp::run_all(&a),
+        Command::Report(a) => report::run(&a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
