@@ -17,6 +17,7 @@ pub mod earth;
 pub mod error;
 pub mod eval;
 pub mod flow;
+pub mod export;
 pub mod gcp;
 pub mod georef;
 pub mod io;
@@ -28,6 +29,7 @@ pub mod pipeline;
 pub mod raycast;
 pub mod refine;
 pub mod render;
+pub mod report;
 pub mod simulate;
 #[doc(hidden)]
 pub mod testing;

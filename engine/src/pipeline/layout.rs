@@ -278,7 +278,8 @@ pub fn stage_rank(stage: &str) -> u8 {
         "match" => 3,
         "georef" => 4,
         "refine" => 5,
-        _ => 6,
+        "qc" => 6,
+        _ => 7,
     }
 }
 

@@ -7,12 +7,14 @@
 //! - [`context`]: what every stage loads once (ephemeris, texture, Earth).
 //! - [`stages`]: orient, simulate, match (GCPs), georef, eval.
 //! - [`refine`]: VIIRS subset, optical flow, corrected GCPs, second georeferencing.
+//! - [`qc`]: quality control of the georeferenced frames.
 
 pub mod config;
 pub mod context;
 pub mod layout;
 pub mod matching;
 pub mod refine;
+pub mod qc;
 pub mod run;
 pub mod stages;
 

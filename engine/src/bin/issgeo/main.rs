@@ -12,6 +12,7 @@ mod match_cmd;
 mod orient;
 mod refine;
 mod render;
+mod report;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -63,6 +64,9 @@ enum Command {
     Refine(exp::ExpArgs),
     /// Every stage of an experiment in order (orient, simulate, match, georef).
     Run(exp::ExpArgs),
+    /// Quality control, mosaic (geo/mosaic.vrt), camera scene (scene/scene.json)
+    /// and HTML report (report/index.html) from what the stages wrote.
+    Report(report::ReportArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -90,6 +94,7 @@ fn main() -> std::process::ExitCode {
         Command::Georef(a) => exp::georef(&a),
         Command::Refine(a) => refine::run(&a),
         Command::Run(a) => exp::run_all(&a),
+        Command::Report(a) => report::run(&a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
