@@ -182,7 +182,7 @@ fn write_float_bands_with<T: gdal::raster::GdalType + Copy>(
             ));
         }
     }
-    crate::io::write_atomic(path, |tmp| {
+    write_gtiff_atomic(path, |tmp| {
         let driver = DriverManager::get_driver_by_name("GTiff").map_err(|e| gdal_err(path, e))?;
         let opts = creation_options(&[("PREDICTOR", "3")])?;
         let mut ds = driver
@@ -220,7 +220,7 @@ pub fn write_geotiff_rgba(
             format!("{} bytes, expected {}×{}×4", rgba.len(), width, height),
         ));
     }
-    crate::io::write_atomic(path, |tmp| {
+    write_gtiff_atomic(path, |tmp| {
         let driver = DriverManager::get_driver_by_name("GTiff").map_err(|e| gdal_err(path, e))?;
         let opts =
             creation_options(&[("PHOTOMETRIC", "RGB"), ("ALPHA", "YES"), ("PREDICTOR", "2")])?;
@@ -240,6 +240,31 @@ pub fn write_geotiff_rgba(
         }
         ds.close().map_err(|e| gdal_err(path, e))
     })
+}
+
+/// Write the GeoTIFF that `build` makes (given a path to create it at) to
+/// `path`, atomically. GDAL's GeoTIFF driver reports failed writes (a full
+/// disk, a file-size limit) only as log messages and still closes without
+/// an error, so a truncated temporary file would be renamed into place.
+/// `build` therefore writes into GDAL's in-memory file system and the bytes
+/// go to disk through [`crate::io::write_bytes_atomic`], whose errors are
+/// those of the operating system (the file is compressed: its size is a
+/// fraction of the raster's).
+fn write_gtiff_atomic(path: &Path, build: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let mem = std::path::PathBuf::from(format!("/vsimem/issgeo-{}-{n}.tif", std::process::id()));
+    let bytes = build(&mem).and_then(|()| {
+        gdal::vsi::get_vsi_mem_file_bytes_owned(&mem).map_err(|e| gdal_err(path, e))
+    });
+    let bytes = match bytes {
+        Ok(b) => b,
+        Err(e) => {
+            let _ = gdal::vsi::unlink_mem_file(&mem);
+            return Err(e);
+        }
+    };
+    crate::io::write_bytes_atomic(path, &bytes)
 }
 
 fn georeference(

@@ -46,7 +46,14 @@ impl Context {
         } else {
             cfg.orbit.tle.iter().map(|p| exp.resolve(p)).collect()
         };
-        let ephemeris = Ephemeris::from_paths(&tle)?;
+        // Only ISS sets: a TLE of another object would silently place the
+        // camera on the wrong orbit.
+        let ephemeris = Ephemeris::from_paths_with(
+            &tle,
+            &crate::orbit::LoadOptions {
+                norad_id: Some(crate::orbit::ISS_NORAD_ID),
+            },
+        )?;
         let max_gap = crate::orbit::max_gap_from_days(cfg.orbit.max_gap_days)?;
         let texture_path = cfg
             .paths

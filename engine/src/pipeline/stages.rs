@@ -545,6 +545,10 @@ pub fn georef(
             }
             let pf = crate::gcp::read_points(&points)?;
             let gcps = pf.enabled_gcps();
+            // Before the checks (quadratic in the count): name the file.
+            exp.config
+                .limits
+                .check_gcps(&points.display().to_string(), gcps.len())?;
             if let Err(e) = crate::georef::check_gcps(&gcps, &opts.checks) {
                 return Ok(FrameStatus::rejected(
                     "georef",

@@ -29,6 +29,10 @@ pub struct OrbitArgs {
     /// Earth model: wgs84 (default) or sphere (the paper's R = 6371 km).
     #[arg(long, default_value = "wgs84")]
     pub earth: String,
+    /// NORAD catalogue number the element sets must describe (the ISS):
+    /// a set of any other object is an error naming it.
+    #[arg(long, default_value_t = issgeo::orbit::ISS_NORAD_ID)]
+    pub norad_id: u64,
 }
 
 impl OrbitArgs {
@@ -38,6 +42,13 @@ impl OrbitArgs {
         } else {
             self.tle.clone()
         }
+    }
+    /// The element sets of [`OrbitArgs::tle_paths`], of `--norad-id` only.
+    pub fn load(&self) -> Result<issgeo::orbit::Ephemeris> {
+        let opts = issgeo::orbit::LoadOptions {
+            norad_id: Some(self.norad_id),
+        };
+        issgeo::orbit::Ephemeris::from_paths_with(&self.tle_paths(), &opts).context("loading TLEs")
     }
     pub fn max_gap(&self) -> chrono::Duration {
         if self.allow_gap {

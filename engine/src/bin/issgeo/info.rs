@@ -26,7 +26,7 @@ pub struct InfoArgs {
 }
 
 pub fn run(a: InfoArgs) -> Result<()> {
-    let eph = Ephemeris::from_paths(&a.orbit.tle_paths()).context("loading TLEs")?;
+    let eph = a.orbit.load()?;
     let earth = a.orbit.earth_model()?;
     let sensor_override = a.sensor.as_deref().map(parse_sensor_mm).transpose()?;
     let mut failures = 0;

@@ -5,7 +5,6 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use issgeo::camera::{OrientationMode, exif, sensor};
-use issgeo::orbit::Ephemeris;
 use issgeo::orientation::search::{self, AngleRange, Scene, SearchConfig};
 use issgeo::texture::Texture;
 
@@ -90,7 +89,7 @@ pub fn run(a: OrientArgs) -> Result<()> {
     let sensor_override = a.sensor.as_deref().map(parse_sensor_mm).transpose()?;
     let k = sensor::intrinsics_for_photo(&info, sensor_override)?;
     let t = a.offset.offset().apply(info.time_utc);
-    let eph = Ephemeris::from_paths(&a.orbit.tle_paths()).context("loading TLEs")?;
+    let eph = a.orbit.load()?;
     let state = eph.state_at(t, a.orbit.max_gap())?;
     let tex_path = a
         .texture

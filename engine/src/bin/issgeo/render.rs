@@ -4,7 +4,6 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use issgeo::camera::{Camera, Intrinsics, OrientationMode, Pointing, exif, sensor};
-use issgeo::orbit::Ephemeris;
 use issgeo::render::{RenderOptions, render};
 use issgeo::texture::Texture;
 
@@ -109,7 +108,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
     let pointing = Pointing::from_degrees(a.yaw, a.pitch, a.roll, mode);
     let t = a.offset.offset().apply(time);
 
-    let eph = Ephemeris::from_paths(&a.orbit.tle_paths()).context("loading TLEs")?;
+    let eph = a.orbit.load()?;
     let state = eph.state_at(t, a.orbit.max_gap())?;
     let camera = Camera::place(k, &earth, state.pos_ecef_m, state.vel_ecef_m_s, &pointing);
     let tex_path = a
@@ -120,7 +119,17 @@ pub fn run(a: RenderArgs) -> Result<()> {
     let terrain = match &a.dem {
         Some(p) => {
             let dem = issgeo::io::dem::read_dem(p, None)?;
-            Some(issgeo::raycast::Terrain::from_dem(&dem, &earth, None)?)
+            // Terrain errors (every height missing, too big) know no file name.
+            let t = issgeo::raycast::Terrain::from_dem(&dem, &earth, None)
+                .with_context(|| format!("DEM {}", p.display()))?;
+            if t.holes_filled() > 0 {
+                println!(
+                    "DEM holes       {} cells without a height filled from the nearest one ({})",
+                    t.holes_filled(),
+                    p.display()
+                );
+            }
+            Some(t)
         }
         None => None,
     };
