@@ -330,7 +330,16 @@ impl Exp {
         std::fs::create_dir_all(root.join("raw")).unwrap();
         std::fs::create_dir_all(root.join("gcps")).unwrap();
         std::fs::copy(photo(), root.join("raw").join(format!("{ID}.JPG"))).unwrap();
-        std::fs::write(root.join("exp.toml"), extra_toml).unwrap();
+        // A small 2:1 night-lights texture: loading the bundled 4096 × 2048
+        // one for every georef run would dominate the test's time.
+        image::GrayImage::from_fn(64, 32, |x, y| image::Luma([((x * 7 + y * 13) % 200) as u8]))
+            .save(root.join("tex.png"))
+            .unwrap();
+        std::fs::write(
+            root.join("exp.toml"),
+            format!("[paths]\ntexture = \"tex.png\"\n\n{extra_toml}"),
+        )
+        .unwrap();
         Exp { _dir: dir, root }
     }
     fn points(&self) -> PathBuf {
