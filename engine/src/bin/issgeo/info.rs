@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use issgeo::camera::{exif, sensor};
 use issgeo::orbit::Ephemeris;
 
