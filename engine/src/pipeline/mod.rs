@@ -13,8 +13,8 @@ pub mod config;
 pub mod context;
 pub mod layout;
 pub mod matching;
-pub mod refine;
 pub mod qc;
+pub mod refine;
 pub mod run;
 pub mod stages;
 

@@ -413,7 +413,7 @@ pub fn assess(ctx: &Context, frames: &[Frame], status: &mut StatusFile) -> Resul
             FrameState::LowConfidence => sum.low_confidence += 1,
             _ => sum.rejected += 1,
         }
-        status.frames.insert(key, s);
+        status.set(&f.id, s)?;
     }
     Ok(sum)
 }

@@ -228,6 +228,24 @@ pub fn run_with(
                 )
             })?;
         }
+        // Quality control, then what is made from the accepted frames.
+        let cfg = &ctx.exp.config;
+        if cfg.qc.enabled {
+            say(progress, done / total, "qc")?;
+            super::qc::assess(&ctx, &frames, &mut status)?;
+        }
+        // The products of the whole timelapse come from its whole status.
+        let whole = StatusFile::load(&status_path)?;
+        say(progress, done / total, "mosaic")?;
+        optional(crate::export::mosaic::write_mosaic(
+            &ctx.exp,
+            &all_frames,
+            &whole,
+        ))?;
+        say(progress, done / total, "scene")?;
+        optional(crate::export::scene::write_scene(&ctx, &all_frames, &whole))?;
+        say(progress, done / total, "report")?;
+        crate::report::write_report(&ctx.exp, &all_frames, &whole)?;
         say(progress, 1.0, "done")?;
         Ok(())
     })();
@@ -248,6 +266,15 @@ pub fn run_with(
         }
     }
     Ok(s)
+}
+
+/// A product that may have nothing to be made from (no accepted frame, no
+/// camera): `NoData` is not an error of the run.
+fn optional<T>(r: Result<T>) -> Result<()> {
+    match r {
+        Ok(_) | Err(Error::NoData { .. }) => Ok(()),
+        Err(e) => Err(e),
+    }
 }
 
 /// Report `fraction` (clamped to [0, 1]); `Err(Cancelled)` when the

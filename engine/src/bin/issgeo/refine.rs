@@ -14,7 +14,7 @@ pub fn run(a: &ExpArgs) -> Result<()> {
         println!("refinement      disabled ([flow] enabled = false)");
         return Ok(());
     }
-    stages::mark_missing(&mut status, &frames);
+    stages::mark_missing(&mut status, &frames)?;
     let r = refine::refine(&ctx, &frames, &mut status, a.force, |f, s| {
         print_status(f, s);
         true

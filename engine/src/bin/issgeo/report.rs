@@ -30,7 +30,7 @@ fn optional<T>(what: &str, r: issgeo::Result<T>) -> Result<Option<T>> {
 
 pub fn run(a: &ReportArgs) -> Result<()> {
     let (ctx, frames, mut status) = open(&a.exp)?;
-    stages::mark_missing(&mut status, &frames);
+    stages::mark_missing(&mut status, &frames)?;
     if !a.no_qc {
         let q = qc::assess(&ctx, &frames, &mut status)?;
         status.save(&ctx.exp.status_json())?;
