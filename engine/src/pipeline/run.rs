@@ -228,6 +228,7 @@ pub fn run_with(
                 )
             })?;
         }
+        done += WEIGHTS[4];
         // Quality control, then what is made from the accepted frames.
         let cfg = &ctx.exp.config;
         if cfg.qc.enabled {
