@@ -89,13 +89,31 @@ fn demo_runs_the_whole_pipeline_on_the_bundled_sample_and_reruns_for_free() {
     );
 
     // A second run finds everything up to date and leaves the outputs alone.
-    let tif = synth.join("geo/ISS999-E-000001_rect.tif");
-    let before = std::fs::metadata(&tif).unwrap().modified().unwrap();
+    let watched = [
+        synth.join("geo/ISS999-E-000001_rect.tif"),
+        synth.join("gcps/ISS999-E-000002.points"),
+        synth.join("sim/ISS999-E-000001_sim.png"),
+        synth.join("clock.json"),
+        synth.join("orientation.json"),
+        real.join("geo/ISS029-E-28787_rect.tif"),
+        real.join("geo2/ISS029-E-28787_rect.tif"),
+    ];
+    let mtime = |p: &Path| {
+        std::fs::metadata(p)
+            .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+            .modified()
+            .unwrap()
+    };
+    let before: Vec<_> = watched.iter().map(|p| mtime(p)).collect();
     let again = run_issgeo(
         &["demo", "--out", out.to_str().unwrap(), "--frames", "2"],
         dir.path(),
     );
     assert!(again.success, "{}", again.stderr);
-    assert!(again.stdout.contains("(up to date)"), "{}", again.stdout);
-    assert_eq!(std::fs::metadata(&tif).unwrap().modified().unwrap(), before);
+    for (p, t) in watched.iter().zip(&before) {
+        assert_eq!(mtime(p), *t, "{} was redone", p.display());
+    }
+    for dir in [&synth, &real] {
+        assert!(dir.join("report/index.html").is_file());
+    }
 }
