@@ -14,6 +14,9 @@ use std::process::{Command, Stdio};
 
 use issgeo_suite::{issgeo_bin, run_issgeo};
 
+/// Every copy of the experiment is a folder named `exp` (the report names
+/// its folder).
+///
 /// Every file under `root` (relative path → bytes), except the status
 /// lock; the experiment's own path inside files (the geolocation VRTs name
 /// their arrays by absolute path) is replaced by `<EXP>`.
@@ -110,7 +113,7 @@ fn killed_runs_resume_to_identical_files_and_thread_count_does_not_matter() {
     std::fs::write(pristine.join("exp.toml"), toml).unwrap();
 
     // Uninterrupted, two threads: the reference.
-    let reference = dir.path().join("reference");
+    let reference = dir.path().join("reference/exp");
     copy_dir(&pristine, &reference);
     run(&reference, "2", dir.path());
     let want = snapshot(&reference);
@@ -122,7 +125,7 @@ fn killed_runs_resume_to_identical_files_and_thread_count_does_not_matter() {
     assert_same(&want, &snapshot(&reference), "rerun of a finished run");
 
     // One thread: the same bytes.
-    let one = dir.path().join("one-thread");
+    let one = dir.path().join("one-thread/exp");
     copy_dir(&pristine, &one);
     run(&one, "1", dir.path());
     assert_same(&want, &snapshot(&one), "1 thread vs 2 threads");
@@ -130,7 +133,7 @@ fn killed_runs_resume_to_identical_files_and_thread_count_does_not_matter() {
     // Killed after the k-th progress line (+ a delay, to land inside a
     // step), then rerun.
     for (k, delay_ms) in [(3usize, 150u64), (6, 300), (10, 200), (15, 100)] {
-        let exp = dir.path().join(format!("killed-{k}"));
+        let exp = dir.path().join(format!("killed-{k}/exp"));
         copy_dir(&pristine, &exp);
         let mut child = Command::new(issgeo_bin())
             .args(["--jobs", "2", "run", exp.to_str().unwrap()])
