@@ -266,16 +266,18 @@ pub fn reference_path(ctx: &Context) -> PathBuf {
         .unwrap_or_else(|| ctx.texture_path.clone())
 }
 
-/// The georeferencing options of `[georef]` (as the first pass uses them).
-pub fn georef_options(cfg: &super::config::GeorefSection) -> crate::georef::GeorefOptions {
+/// The georeferencing options of `[georef]` and `[limits]` (as the first
+/// pass uses them).
+pub fn georef_options(cfg: &super::config::ExperimentConfig) -> crate::georef::GeorefOptions {
     crate::georef::GeorefOptions {
-        resampling: if cfg.resampling == "nearest" {
+        resampling: if cfg.georef.resampling == "nearest" {
             crate::warp::Resampling::Nearest
         } else {
             crate::warp::Resampling::Bilinear
         },
-        lambda: cfg.lambda,
-        max_err_px: cfg.max_error_px,
+        lambda: cfg.georef.lambda,
+        max_err_px: cfg.georef.max_error_px,
+        limits: cfg.limits,
         ..Default::default()
     }
 }
@@ -442,7 +444,7 @@ fn refine_frame(ctx: &Context, f: &Frame, photo_path: &Path, second: bool) -> Re
         return Ok(Refined { status: st });
     }
     let gcps = corrected.enabled_gcps();
-    let opts = georef_options(&cfg.georef);
+    let opts = georef_options(cfg);
     if let Err(e) = crate::georef::check_gcps(&gcps, &opts.checks) {
         st.state = FrameState::LowConfidence;
         st.reason = Some(format!(

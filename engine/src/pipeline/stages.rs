@@ -522,17 +522,7 @@ pub fn georef(
 ) -> Result<()> {
     let exp = &ctx.exp;
     let gc = &exp.config.georef;
-    let opts = crate::georef::GeorefOptions {
-        resampling: if gc.resampling == "nearest" {
-            crate::warp::Resampling::Nearest
-        } else {
-            crate::warp::Resampling::Bilinear
-        },
-        lambda: gc.lambda,
-        max_err_px: gc.max_error_px,
-        limits: exp.config.limits,
-        ..Default::default()
-    };
+    let opts = super::refine::georef_options(&exp.config);
     let dir = exp.geo_dir();
     create_dir(&dir)?;
     let texture = ctx.texture()?;
