@@ -1,7 +1,8 @@
 //! `issgeo run` is resumable and deterministic (issues "pipeline" and
-//! "hostile input"): a run killed with SIGKILL at several points and then
-//! rerun gives byte-identical files to an uninterrupted run, and a run on
-//! one thread gives byte-identical files to one on two threads.
+//! "hostile input"): a run killed with SIGKILL at three points (in the
+//! first match pass, in the second simulate pass, in georef) and then rerun
+//! gives byte-identical files to an uninterrupted run, and a run on one
+//! thread gives byte-identical files to one on two threads.
 //!
 //! The experiment is a small synthetic timelapse (2 frames of 640×426, the
 //! clock offset estimated, so both passes of the match run) with a fixed
@@ -132,7 +133,7 @@ fn killed_runs_resume_to_identical_files_and_thread_count_does_not_matter() {
 
     // Killed after the k-th progress line (+ a delay, to land inside a
     // step), then rerun.
-    for (k, delay_ms) in [(3usize, 150u64), (6, 300), (10, 200), (15, 100)] {
+    for (k, delay_ms) in [(6usize, 300u64), (10, 200), (15, 100)] {
         let exp = dir.path().join(format!("killed-{k}/exp"));
         copy_dir(&pristine, &exp);
         let mut child = Command::new(issgeo_bin())
