@@ -97,6 +97,17 @@ impl Limits {
         Ok(buf)
     }
 
+    /// [`Limits::read_file`] of a text file: not UTF-8 is a decode error
+    /// naming the first bad byte.
+    pub fn read_text(&self, path: &Path) -> Result<String> {
+        String::from_utf8(self.read_file(path)?).map_err(|e| {
+            Error::decode(
+                path,
+                format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
+            )
+        })
+    }
+
     /// An image of `width × height` px (declared by `what`'s header) is
     /// within `max_image_pixels`.
     pub fn check_image(&self, what: &Path, width: u64, height: u64) -> Result<()> {

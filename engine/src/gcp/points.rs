@@ -196,13 +196,7 @@ pub fn write_points(path: &Path, file: &PointsFile) -> Result<()> {
 
 /// Reads a `.points` file (see the module docs for what is accepted).
 pub fn read_points(path: &Path) -> Result<PointsFile> {
-    let bytes = crate::Limits::default().read_file(path)?;
-    let text = String::from_utf8(bytes).map_err(|e| {
-        Error::decode(
-            path,
-            format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
-        )
-    })?;
+    let text = crate::Limits::default().read_text(path)?;
     parse_points(&text, path)
 }
 

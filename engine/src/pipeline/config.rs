@@ -392,13 +392,7 @@ impl ExperimentConfig {
 
     /// Read and parse `exp.toml`.
     pub fn load(path: &Path) -> Result<ExperimentConfig> {
-        let bytes = crate::Limits::default().read_file(path)?;
-        let text = String::from_utf8(bytes).map_err(|e| {
-            Error::decode(
-                path,
-                format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
-            )
-        })?;
+        let text = crate::Limits::default().read_text(path)?;
         Self::from_toml_str(&text, path)
     }
 

@@ -214,17 +214,11 @@ pub fn checks_for(metrics: &std::collections::BTreeMap<String, f64>, q: &QcSecti
 pub fn read_inlier_positions(path: &Path) -> Result<Vec<(f64, f64)>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let mut lines = text.lines().enumerate();
-    let header = lines
-        .next()
-        .map(|(_, h)| h)
-        .ok_or_else(|| Error::decode(path, "empty file"))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    let col = |name: &str| {
-        cols.iter()
-            .position(|c| *c == name)
-            .ok_or_else(|| Error::decode_at(path, "line 1", format!("no column '{name}'")))
-    };
-    let (ix, iy, ii) = (col("photo_x")?, col("photo_y")?, col("inlier")?);
+    let [ix, iy, ii] = crate::io::csv_columns(
+        path,
+        lines.next().map(|(_, h)| h),
+        ["photo_x", "photo_y", "inlier"],
+    )?;
     let mut out = Vec::new();
     for (n, line) in lines {
         if line.trim().is_empty() {

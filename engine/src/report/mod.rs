@@ -46,17 +46,8 @@ pub struct FrameRow {
 pub fn read_track_csv(path: &Path) -> Result<Vec<(f64, f64)>> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let mut lines = text.lines().enumerate();
-    let header = lines
-        .next()
-        .map(|(_, h)| h)
-        .ok_or_else(|| Error::decode(path, "empty file"))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    let col = |name: &str| {
-        cols.iter()
-            .position(|c| *c == name)
-            .ok_or_else(|| Error::decode_at(path, "line 1", format!("no column '{name}'")))
-    };
-    let (ilat, ilon) = (col("lat_deg")?, col("lon_deg")?);
+    let [ilat, ilon] =
+        crate::io::csv_columns(path, lines.next().map(|(_, h)| h), ["lat_deg", "lon_deg"])?;
     let mut out = Vec::new();
     for (n, line) in lines {
         if line.trim().is_empty() {
