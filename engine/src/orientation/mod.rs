@@ -5,6 +5,7 @@
 //!   the Gaussian window, native and multi-threaded, numerically matching
 //!   scikit-image's `structural_similarity(gaussian_weights=True, sigma=1.5,
 //!   use_sample_covariance=False)`.
+pub mod blind;
 pub mod refine;
 pub mod search;
 pub mod ssim;

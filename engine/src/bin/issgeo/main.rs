@@ -13,6 +13,7 @@ mod orient;
 mod refine;
 mod render;
 mod report;
+mod solve;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -46,6 +47,9 @@ enum Command {
     /// Estimate the camera pointing: of an experiment (EXP) or of one photo
     /// (--photo), coarse-to-fine search then least squares, cached.
     Orient(orient::OrientArgs),
+    /// Blind pointing of one photo: ranked camera rotations from the photo,
+    /// its EXIF and the ISS position alone (no search window).
+    Solve(solve::SolveArgs),
     /// Synthetic timelapse of an experiment: sim/<id>_sim.png and track.csv.
     Simulate(exp::ExpArgs),
     /// A synthetic timelapse with known truth, as an experiment folder.
@@ -86,6 +90,7 @@ fn main() -> std::process::ExitCode {
         Command::Info(a) => info::run(a),
         Command::Render(a) => render::run(a),
         Command::Orient(a) => orient::run(a),
+        Command::Solve(a) => solve::run(a),
         Command::Simulate(a) => exp::simulate(&a),
         Command::Config(a) => exp::config(&a),
         Command::Synth(a) => synth::run(a),
