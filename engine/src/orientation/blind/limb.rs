@@ -88,7 +88,7 @@ pub fn horizon_points(photo: &LinearPhoto) -> Vec<(f64, f64)> {
 /// Position (samples, fractional) of the first rise of a profile that
 /// starts dark to 30 % of its range, held for 3 samples.
 fn rising_edge(p: &[f32], dark: f32) -> Option<f64> {
-    const N0: usize = 4;
+    const N0: usize = 6;
     if p.len() < 20 || p[..N0].iter().any(|&v| v > 3.0 * dark) {
         return None;
     }
@@ -101,7 +101,14 @@ fn rising_edge(p: &[f32], dark: f32) -> Option<f64> {
     if !(span > 2.0 * dark) {
         return None;
     }
-    let thr = base + 0.3 * span;
+    // Sky noise from the dark start (stars are mostly blurred away).
+    let mean = head.iter().sum::<f32>() / N0 as f32;
+    let noise = (head.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / N0 as f32)
+        .sqrt()
+        .max(1e-4);
+    // The first clear rise: the faint top of the airglow rather than the
+    // brighter edge of the Earth below it, whichever the column shows best.
+    let thr = base + (8.0 * noise).max(0.08 * span);
     let i = (0..p.len() - 2).find(|&i| p[i] > thr && p[i + 1] > thr && p[i + 2] > thr)?;
     if i == 0 {
         return Some(0.0);
@@ -165,10 +172,13 @@ impl SplitMix {
 }
 
 /// Fit the limb of `photo` (intrinsics `k`, camera at `geom`) for a bright
-/// edge at tangent height `height_m`. `None` when the photo shows no limb
-/// that passes the checks: ≥ 40 points on the circle and ≥ 25 % of all the
-/// horizon points found, RMS ≤ 0.25°, spanning ≥ 25 % of the image, and
-/// brighter on the Earth's side than on the sky's.
+/// edge at a tangent height near `height_m` (tried from 40 km below to
+/// 50 km above, in 15 km steps; the one with the most points on the circle
+/// wins). `None` when the photo shows no limb that passes the checks: ≥ 40
+/// points on the circle and ≥ 10 % of all the horizon points found (scans
+/// over the dark night side find lights too), RMS ≤ 0.25°, spanning ≥ 25 %
+/// of the image diagonal, brighter on the Earth's side than on the sky's,
+/// and continuous (a horizon point near ≥ 70 % of the circle's visible arc).
 pub fn fit_limb(
     photo: &LinearPhoto,
     k: &Intrinsics,
@@ -182,8 +192,29 @@ pub fn fit_limb(
     let f = k.focal_px();
     let (cx, cy) = (0.5 * k.width_px as f64, 0.5 * k.height_px as f64);
     let xy: Vec<(f64, f64)> = pts.iter().map(|&(x, y)| ((x - cx) / f, (cy - y) / f)).collect();
+    let mut best: Option<LimbFit> = None;
+    for dh in [-40e3, -25e3, -10e3, 5e3, 20e3, 35e3, 50e3] {
+        let h = (height_m + dh).max(0.0);
+        if let Some(fit) = fit_limb_at(photo, &pts, &xy, k, geom, h) {
+            if best.is_none_or(|b| fit.inliers > b.inliers) {
+                best = Some(fit);
+            }
+        }
+    }
+    best
+}
+
+/// [`fit_limb`] at one tangent height.
+fn fit_limb_at(
+    photo: &LinearPhoto,
+    pts: &[(f64, f64)],
+    xy: &[(f64, f64)],
+    k: &Intrinsics,
+    geom: &Geometry,
+    height_m: f64,
+) -> Option<LimbFit> {
     let rho = geom.tangent_angle_rad(height_m);
-    let b0 = rays(&xy, k.k1);
+    let b0 = rays(xy, k.k1);
     let tol = 0.6f64.to_radians();
     let count = |n: DVec3, b: &[DVec3], tol: f64| -> usize {
         b.iter()
@@ -221,7 +252,7 @@ pub fn fit_limb(
         (n_fix.0, k.k1, rms_fix)
     };
     // Final inliers and RMS under the chosen model.
-    let b = rays(&xy, k1);
+    let b = rays(xy, k1);
     let res: Vec<f64> = b
         .iter()
         .map(|d| d.dot(nadir).clamp(-1.0, 1.0).acos() - rho)
@@ -229,8 +260,18 @@ pub fn fit_limb(
     let inliers: Vec<usize> = (0..b.len()).filter(|&i| res[i].abs() < 0.3f64.to_radians()).collect();
     let rms = (inliers.iter().map(|&i| res[i] * res[i]).sum::<f64>() / inliers.len().max(1) as f64)
         .sqrt();
+    if std::env::var_os("ISSGEO_DEBUG_LIMB").is_some() {
+        eprintln!(
+            "limb: {} points, {} inliers, rms {:.3} deg, k1 {k1:.3} (rms fixed {:.3}, k1-fit {:.3})",
+            pts.len(),
+            inliers.len(),
+            rms.to_degrees(),
+            rms_fix.to_degrees(),
+            rms_k1.to_degrees()
+        );
+    }
     if inliers.len() < 40
-        || inliers.len() * 4 < pts.len()
+        || inliers.len() * 10 < pts.len()
         || rms > 0.25f64.to_radians()
     {
         return None;
@@ -245,7 +286,44 @@ pub fn fit_limb(
     }
     let span = ((xmax - xmin).powi(2) + (ymax - ymin).powi(2)).sqrt();
     let diag = ((k.width_px as f64).powi(2) + (k.height_px as f64).powi(2)).sqrt();
+    if std::env::var_os("ISSGEO_DEBUG_LIMB").is_some() {
+        eprintln!(
+            "limb: span {:.2} of the diagonal, earth side brighter: {}",
+            span / diag,
+            earth_side_is_brighter(photo, k, k1, nadir, rho)
+        );
+    }
     if span < 0.25 * diag {
+        return None;
+    }
+    // A limb is a continuous edge: along the fitted circle, within the
+    // image, most places have a horizon point close by (a coastline or a
+    // row of towns that happens to fit gives scattered points).
+    let inlier_pts: Vec<(f64, f64)> = inliers.iter().map(|&i| pts[i]).collect();
+    let cover = coverage(&inlier_pts, k, k1, nadir, rho, diag);
+    if let Some(dir) = std::env::var_os("ISSGEO_DEBUG_LIMB_DIR") {
+        let mut t = String::from("x,y,inlier\n");
+        for (i, p) in pts.iter().enumerate() {
+            t += &format!("{},{},{}\n", p.0, p.1, inliers.contains(&i) as u8);
+        }
+        let _ = std::fs::write(std::path::Path::new(&dir).join("limb_points.csv"), t);
+        let kk = Intrinsics { k1, ..*k };
+        let (u, v) = super::polar::tangent_basis(nadir);
+        let mut t = String::from("x,y\n");
+        for i in 0..3600 {
+            let a = std::f64::consts::TAU * i as f64 / 3600.0;
+            let d = nadir * rho.cos() + (u * a.cos() + v * a.sin()) * rho.sin();
+            if d.z < 0.0 {
+                let (px, py) = kk.normalised_to_pixel(d.x / -d.z, d.y / -d.z);
+                t += &format!("{px},{py}\n");
+            }
+        }
+        let _ = std::fs::write(std::path::Path::new(&dir).join("limb_circle.csv"), t);
+    }
+    if std::env::var_os("ISSGEO_DEBUG_LIMB").is_some() {
+        eprintln!("limb: coverage {cover:.2}");
+    }
+    if cover < 0.7 {
         return None;
     }
     if !earth_side_is_brighter(photo, k, k1, nadir, rho) {
@@ -258,6 +336,52 @@ pub fn fit_limb(
         points: pts.len(),
         rms_rad: rms,
     })
+}
+
+/// Fraction of the fitted circle's visible arc (sampled every 1 % of the
+/// image diagonal) with a horizon point within 1.5 % of the diagonal.
+fn coverage(inl: &[(f64, f64)], k: &Intrinsics, k1: f64, n: DVec3, rho: f64, diag: f64) -> f64 {
+    let kk = Intrinsics { k1, ..*k };
+    let (u, v) = super::polar::tangent_basis(n);
+    let (sr, cr) = rho.sin_cos();
+    let (w, h) = (k.width_px as f64, k.height_px as f64);
+    let r_max2 = {
+        let (x, y) = k.pixel_to_normalised(0.0, 0.0);
+        1.1 * (x * x + y * y)
+    };
+    let mut arc: Vec<(f64, f64)> = Vec::new();
+    let steps = 20_000;
+    for i in 0..steps {
+        let t = std::f64::consts::TAU * i as f64 / steps as f64;
+        let d = n * cr + (u * t.cos() + v * t.sin()) * sr;
+        if d.z >= -1e-6 {
+            continue;
+        }
+        let (x, y) = (d.x / -d.z, d.y / -d.z);
+        // Beyond the corners the distortion polynomial folds back.
+        if x * x + y * y > r_max2 {
+            continue;
+        }
+        let (px, py) = kk.normalised_to_pixel(x, y);
+        if !(0.0..w).contains(&px) || !(0.0..h).contains(&py) {
+            continue;
+        }
+        if arc
+            .last()
+            .is_none_or(|&(x, y)| ((x - px).powi(2) + (y - py).powi(2)).sqrt() >= 0.01 * diag)
+        {
+            arc.push((px, py));
+        }
+    }
+    if arc.is_empty() {
+        return 0.0;
+    }
+    let r2 = (0.015 * diag).powi(2);
+    let hits = arc
+        .iter()
+        .filter(|&&(x, y)| inl.iter().any(|&(a, b)| (a - x).powi(2) + (b - y).powi(2) <= r2))
+        .count();
+    hits as f64 / arc.len() as f64
 }
 
 /// Gauss–Newton with Huber weights (scale 0.1°) of the circle centre (two

@@ -218,6 +218,9 @@ pub struct Diagnostics {
     /// Median and robust spread of the search's per-boresight best NCC.
     pub search_median_ncc: f64,
     pub search_spread_ncc: f64,
+    /// Wall time of each phase, milliseconds: photo preparation and limb,
+    /// sky maps, boresight search, limb scan, polish.
+    pub timings_ms: [f64; 5],
 }
 
 /// The solver's answer.
@@ -256,7 +259,44 @@ pub fn working_pixel_rad(k: &Intrinsics, long_side: u32, min_pixel_rad: f64) -> 
     (fov / long_side.max(1) as f64).max(min_pixel_rad)
 }
 
-/// Find the camera rotation of `photo` (see the module docs).
+/// The reference seen from one camera centre at the two working
+/// resolutions of a photo's intrinsics: what [`solve_with`] compares the
+/// photo with. Building it is a few tens of milliseconds; a caller solving
+/// several photos from the same place (or benchmarking) can keep it.
+#[derive(Clone, Debug)]
+pub struct Catalogue {
+    pub geometry: sky::Geometry,
+    /// At the search's and at the polish's working pixel.
+    pub coarse: sky::SkyMap,
+    pub fine: sky::SkyMap,
+    /// The intrinsics (size, focal length) it was made for.
+    pub intrinsics: Intrinsics,
+}
+
+/// Working pixels (search, polish) of a photo with intrinsics `k`, radians.
+pub fn working_pixels(k: &Intrinsics, cfg: &BlindConfig) -> (f64, f64) {
+    let min_px = cfg.min_pixel_deg.to_radians();
+    let a_search = working_pixel_rad(k, cfg.search_long_side, min_px);
+    let a_polish = working_pixel_rad(k, cfg.polish_long_side, min_px * 0.5).min(a_search);
+    (a_search, a_polish)
+}
+
+/// The [`Catalogue`] of `view` (its intrinsics set the resolutions).
+pub fn catalogue(view: &View, texture: &Texture, cfg: &BlindConfig) -> Result<Catalogue> {
+    cfg.validate()?;
+    view.intrinsics.validate()?;
+    let (a_search, a_polish) = working_pixels(&view.intrinsics, cfg);
+    let geometry = sky::Geometry::new(&view.earth, view.position_ecef_m)?;
+    Ok(Catalogue {
+        geometry,
+        coarse: sky::SkyMap::render(&geometry, &view.earth, texture, a_search)?,
+        fine: sky::SkyMap::render(&geometry, &view.earth, texture, a_polish)?,
+        intrinsics: view.intrinsics,
+    })
+}
+
+/// Find the camera rotation of `photo` (see the module docs): the
+/// [`catalogue`] of `view`, then [`solve_with`].
 ///
 /// `texture` is the night-lights reference. Returns the hypotheses (best
 /// first) or the reason the photo cannot be solved; errors only for invalid
@@ -265,6 +305,22 @@ pub fn solve(
     photo: &RgbImage,
     view: &View,
     texture: &Texture,
+    cfg: &BlindConfig,
+) -> Result<BlindSolution> {
+    let t0 = std::time::Instant::now();
+    let cat = catalogue(view, texture, cfg)?;
+    let ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut sol = solve_with(photo, view, &cat, cfg)?;
+    sol.diagnostics.timings_ms[1] = ms;
+    Ok(sol)
+}
+
+/// [`solve`] against a catalogue made for `view` (same position and
+/// intrinsics).
+pub fn solve_with(
+    photo: &RgbImage,
+    view: &View,
+    cat: &Catalogue,
     cfg: &BlindConfig,
 ) -> Result<BlindSolution> {
     cfg.validate()?;
@@ -282,20 +338,36 @@ pub fn solve(
             ),
         ));
     }
+    if (cat.intrinsics.width_px, cat.intrinsics.height_px, cat.intrinsics.focal_m)
+        != (k.width_px, k.height_px, k.focal_m)
+        || (cat.geometry.position_ecef_m - view.position_ecef_m).length() > 1.0
+    {
+        return Err(Error::param(
+            "blind catalogue",
+            "made for another camera position or intrinsics",
+        ));
+    }
+    let mut lap = {
+        let mut last = std::time::Instant::now();
+        move || {
+            let now = std::time::Instant::now();
+            let ms = (now - last).as_secs_f64() * 1e3;
+            last = now;
+            ms
+        }
+    };
     let linear = photo::LinearPhoto::from_rgb(photo);
-    let min_px = cfg.min_pixel_deg.to_radians();
-    let a_search = working_pixel_rad(k, cfg.search_long_side, min_px);
-    let a_polish = working_pixel_rad(k, cfg.polish_long_side, min_px * 0.5).min(a_search);
+    let (a_search, a_polish) = working_pixels(k, cfg);
     let mut diag = Diagnostics {
         search_pixel_deg: a_search.to_degrees(),
         polish_pixel_deg: a_polish.to_degrees(),
         ..Default::default()
     };
+    let geom = &cat.geometry;
 
     // The limb, when the photo shows it: the nadir in the camera frame.
-    let geom = sky::Geometry::new(&view.earth, view.position_ecef_m)?;
     let limb = if cfg.use_limb {
-        limb::fit_limb(&linear, k, &geom, cfg.limb_height_km * 1e3)
+        limb::fit_limb(&linear, k, geom, cfg.limb_height_km * 1e3)
     } else {
         None
     };
@@ -314,6 +386,7 @@ pub fn solve(
     let fine = photo::WorkImage::new(&linear, &k_work, a_polish, earth_cone)?;
     diag.light_sources = fine.light_sources;
     if fine.light_sources < cfg.min_light_sources {
+        diag.timings_ms[0] = lap();
         return Ok(BlindSolution {
             outcome: BlindOutcome::NoPointing(format!(
                 "{} light sources found, {} needed",
@@ -323,34 +396,42 @@ pub fn solve(
         });
     }
     let coarse = photo::WorkImage::new(&linear, &k_work, a_search, earth_cone)?;
-
-    // The reference seen from the camera centre, at both resolutions.
-    let sky_coarse = sky::SkyMap::render(&geom, &view.earth, texture, a_search)?;
-    let sky_fine = sky::SkyMap::render(&geom, &view.earth, texture, a_polish)?;
+    diag.timings_ms[0] = lap();
 
     // Candidates: the limb scan and the boresight/roll search.
     let mut cands: Vec<polish::Candidate> = Vec::new();
-    if let Some(l) = &limb {
-        cands.extend(limb::scan_about_nadir(
-            &fine, &sky_fine, &geom, l, cfg.candidates,
-        ));
-    }
     let search = polar::search(
         &coarse,
-        &sky_coarse,
-        &geom,
+        &cat.coarse,
+        geom,
         cfg.max_off_nadir_deg.to_radians(),
         cfg.candidates,
         cfg.distinct_deg.to_radians(),
     )?;
+    diag.timings_ms[2] = lap();
     diag.boresights = search.boresights;
     diag.search_median_ncc = search.median_ncc;
     diag.search_spread_ncc = search.spread_ncc;
+    if let Some(l) = &limb {
+        cands.extend(limb::scan_about_nadir(
+            &coarse,
+            &cat.coarse,
+            geom,
+            l,
+            cfg.candidates,
+        ));
+    }
+    diag.timings_ms[3] = lap();
     cands.extend(search.candidates);
 
-    // Polish at the fine resolution, rank, keep the distinct best.
-    let polished = polish::polish_all(&fine, &sky_fine, &cands, a_polish);
-    let ranked = polish::distinct_best(polished, cfg.distinct_deg.to_radians(), cfg.hypotheses);
+    // Polish every candidate at the search resolution, then the best
+    // distinct ones at the fine resolution; rank, keep the distinct best.
+    let distinct = cfg.distinct_deg.to_radians();
+    let rough = polish::polish_all(&coarse, &cat.coarse, &cands, a_search);
+    let short = polish::distinct_best(rough, distinct, cfg.hypotheses + 2);
+    let polished = polish::polish_all(&fine, &cat.fine, &short, a_polish);
+    let ranked = polish::distinct_best(polished, distinct, cfg.hypotheses);
+    diag.timings_ms[4] = lap();
     if ranked.is_empty() {
         return Ok(BlindSolution {
             outcome: BlindOutcome::NoPointing(
@@ -359,10 +440,6 @@ pub fn solve(
             diagnostics: diag,
         });
     }
-    // Significance against the fine scores of the other candidates and the
-    // search's distribution (the coarse NCC is lower than the fine one, so
-    // the fine scores of the losers are the fairer baseline when there are
-    // enough of them).
     let hyps = ranked
         .into_iter()
         .map(|c| Hypothesis {

@@ -70,6 +70,8 @@ pub struct WorkImage {
     /// Compact bright spots (local maxima of a difference of Gaussians well
     /// above the noise) inside the mask.
     pub light_sources: usize,
+    /// 1.2 × the squared normalised radius of the image corners.
+    max_r2: f64,
 }
 
 impl WorkImage {
@@ -120,7 +122,13 @@ impl WorkImage {
         mask_saturated_areas(&luminance, w, h, &mut mask);
         let signal = signal(&luminance, &mask, w, h);
         let light_sources = count_light_sources(&luminance, &mask, w, h);
+        let max_r2 = {
+            let (x, y) = k.pixel_to_normalised(0.0, 0.0);
+            let (x2, y2) = k.pixel_to_normalised(w0 as f64, h0 as f64);
+            1.2 * (x * x + y * y).max(x2 * x2 + y2 * y2)
+        };
         Ok(WorkImage {
+            max_r2,
             width: w,
             height: h,
             pixel_rad: px0 / s,
@@ -141,10 +149,24 @@ impl WorkImage {
         if d_cam.z >= -1e-9 {
             return None;
         }
-        let (px, py) = self
-            .intrinsics
-            .normalised_to_pixel(d_cam.x / -d_cam.z, d_cam.y / -d_cam.z);
+        let (x, y) = (d_cam.x / -d_cam.z, d_cam.y / -d_cam.z);
+        // Far outside the image the distortion polynomial folds back in.
+        if x * x + y * y > self.max_r2 {
+            return None;
+        }
+        let (px, py) = self.intrinsics.normalised_to_pixel(x, y);
         Some((px / self.scale.0, py / self.scale.1))
+    }
+
+    /// Field angle of the largest circle about the centre inside the image
+    /// (the nearer edge's midpoint), radians.
+    pub fn inscribed_field_angle_rad(&self) -> f64 {
+        let (w, h) = (self.width, self.height);
+        let (cx, cy) = (w / 2, h / 2);
+        [cy * w, cy * w + w - 1, cx, (h - 1) * w + cx]
+            .iter()
+            .map(|&i| (-self.rays_cam[i].z).clamp(-1.0, 1.0).acos())
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// Largest field angle of the image (its corners), radians.

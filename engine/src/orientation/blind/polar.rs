@@ -32,7 +32,9 @@ use crate::Result;
 /// Ring spacing of the polar grid, working pixels.
 pub const RING_STEP_PX: f64 = 1.25;
 /// Azimuth step at the outermost ring, working pixels (sets A).
-pub const OUTER_STEP_PX: f64 = 1.5;
+pub const OUTER_STEP_PX: f64 = 2.5;
+/// Boresight lattice spacing, working pixels.
+pub const LATTICE_STEP_PX: f64 = 1.5;
 
 /// The photo on its polar grid, with the spectra the search correlates.
 pub struct PolarPhoto {
@@ -278,6 +280,44 @@ pub fn boresight_lattice(centre: DVec3, max_angle: f64, spacing: f64) -> Vec<DVe
     out
 }
 
+/// Luminance above which a map pixel counts as lit: a tenth of the 99th
+/// percentile of the Earth's pixels (0 when the Earth shows nothing).
+fn lit_threshold(sky: &SkyMap) -> f32 {
+    let mut v: Vec<f32> = sky
+        .luminance
+        .iter()
+        .zip(&sky.hit)
+        .filter(|(_, h)| **h)
+        .map(|(l, _)| *l)
+        .collect();
+    if v.is_empty() {
+        return f32::INFINITY;
+    }
+    let k = ((v.len() as f64 * 0.99) as usize).min(v.len() - 1);
+    0.1 * *v.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
+}
+
+/// Offsets (ρ, φ) of the probe directions: the centre and rings at ⅓, ⅔
+/// and 1 of `radius`, 6, 12 and 18 directions.
+fn probe_pattern(radius: f64) -> Vec<(f64, f64)> {
+    let mut v = vec![(0.0, 0.0)];
+    for (i, n) in [(1.0, 6), (2.0, 12), (3.0, 18)] {
+        for m in 0..n {
+            v.push((radius * i / 3.0, std::f64::consts::TAU * m as f64 / n as f64));
+        }
+    }
+    v
+}
+
+fn sees_lights(sky: &SkyMap, b: DVec3, probe: &[(f64, f64)], lit: f32) -> bool {
+    let (e1, e2) = tangent_basis(b);
+    probe.iter().any(|&(r, p)| {
+        let (sr, cr) = r.sin_cos();
+        let d = b * cr + (e1 * p.cos() + e2 * p.sin()) * sr;
+        sky.luminance_at(d) >= lit
+    })
+}
+
 /// What [`search`] found.
 pub struct SearchResult {
     /// Distinct candidates, best NCC first.
@@ -307,7 +347,19 @@ pub fn search(
             spread_ncc: 0.0,
         });
     };
-    let bores = boresight_lattice(geom.nadir_ecef, max_off_nadir, photo.pixel_rad);
+    let all = boresight_lattice(
+        geom.nadir_ecef,
+        max_off_nadir,
+        LATTICE_STEP_PX * photo.pixel_rad,
+    );
+    // A boresight whose view holds no lit texel at all cannot match a photo
+    // of lights: a handful of lookups decide it before the full polar grid.
+    let lit = lit_threshold(sky);
+    let probe = probe_pattern(0.8 * photo.inscribed_field_angle_rad());
+    let bores: Vec<DVec3> = all
+        .into_iter()
+        .filter(|&b| sees_lights(sky, b, &probe, lit))
+        .collect();
     // Variance floor: a quarter of the variance the lit Earth has on the map.
     let (mut s2, mut nh) = (0.0f64, 0usize);
     for (v, h) in sky.signal.iter().zip(&sky.hit) {

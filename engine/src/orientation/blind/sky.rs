@@ -216,6 +216,23 @@ impl SkyMap {
         bilinear(&self.signal, self.n, fu, fv)
     }
 
+    /// Luminance of the nearest map pixel in a direction (0 beyond the map).
+    #[inline]
+    pub fn luminance_at(&self, d: DVec3) -> f32 {
+        let g = &self.geometry;
+        let ca = d.dot(g.nadir_ecef);
+        if ca < self.cos_max {
+            return 0.0;
+        }
+        let k = (2.0 / (1.0 + ca)).sqrt();
+        let u = (k * d.dot(g.e1) * self.inv_pixel + self.half).floor();
+        let v = (self.half - k * d.dot(g.e2) * self.inv_pixel).floor();
+        if u < 0.0 || v < 0.0 || u >= self.n as f64 || v >= self.n as f64 {
+            return 0.0;
+        }
+        self.luminance[v as usize * self.n + u as usize]
+    }
+
     /// Fraction of the map's pixels (inside the disc) whose ray meets the Earth.
     pub fn hit_count(&self) -> usize {
         self.hit.iter().filter(|h| **h).count()
