@@ -30,6 +30,7 @@ pub struct ExperimentConfig {
     pub paths: PathsSection,
     pub orientation: OrientationSection,
     pub search: SearchConfig,
+    pub blind: crate::orientation::blind::BlindConfig,
     pub refine: crate::orientation::refine::RefineOptions,
     pub fit: crate::camera::fit::FitOptions,
     pub matcher: MatcherSection,
@@ -144,13 +145,41 @@ pub struct PathsSection {
     pub dem: Option<PathBuf>,
 }
 
-/// How the timelapse orientation is found.
+/// How the pointing is found (`[orientation] method`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum OrientationMethod {
+    /// `fixed` when yaw_deg, pitch_deg and roll_deg are given, `search` when
+    /// `[search]` differs from its defaults (a window was given), else `blind`.
+    #[default]
+    Auto,
+    /// Every frame on its own: the blind solver (`[blind]`), its best
+    /// hypotheses verified by the matcher; a frame starts from its
+    /// neighbour's pointing and is solved again when that fails.
+    Blind,
+    /// The paper's coarse-to-fine SSIM search (`[search]`) on the first
+    /// usable frame; the pointing is constant over the timelapse.
+    Search,
+    /// yaw_deg, pitch_deg, roll_deg of this section for the whole timelapse.
+    Fixed,
+}
+
+/// How the pointing is found.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OrientationSection {
-    /// Refine the search's pointing by least squares on matched rays
-    /// (`[refine]`): yaw, pitch, roll, focal scale, k1 beyond the grid.
+    pub method: OrientationMethod,
+    /// Refine the pointing by least squares on matched rays (`[refine]`):
+    /// yaw, pitch, roll, focal scale, k1 beyond the search (the blind
+    /// method always verifies its hypotheses this way).
     pub refine: bool,
+    /// Blind: hypotheses verified by render → match → fit, best first.
+    pub verify: usize,
+    /// Blind: fewest camera-fit inliers that make a verified pointing.
+    pub min_inliers: usize,
+    /// Blind: start each frame from the previous frame's pointing (kept when
+    /// the photo still fits the reference there, solved again otherwise).
+    pub track: bool,
     /// A fixed pointing (degrees) instead of the search, when all three are
     /// given (the refinement still runs from it when `refine`).
     pub yaw_deg: Option<f64>,
@@ -161,7 +190,11 @@ pub struct OrientationSection {
 impl Default for OrientationSection {
     fn default() -> Self {
         OrientationSection {
+            method: OrientationMethod::Auto,
             refine: true,
+            verify: 4,
+            min_inliers: 20,
+            track: true,
             yaw_deg: None,
             pitch_deg: None,
             roll_deg: None,
@@ -532,6 +565,31 @@ impl ExperimentConfig {
                 "a fixed pointing needs all of yaw_deg, pitch_deg and roll_deg".into(),
             );
         }
+        if self.orientation.method == OrientationMethod::Fixed && n_fixed != 3 {
+            return bad(
+                "orientation.method",
+                "\"fixed\" needs yaw_deg, pitch_deg and roll_deg".into(),
+            );
+        }
+        if !(1..=20).contains(&self.orientation.verify) {
+            return bad(
+                "orientation.verify",
+                format!("{} is outside 1..=20", self.orientation.verify),
+            );
+        }
+        if !(6..=10_000).contains(&self.orientation.min_inliers) {
+            return bad(
+                "orientation.min_inliers",
+                format!("{} is outside 6..=10000", self.orientation.min_inliers),
+            );
+        }
+        match self.blind.validate() {
+            Err(Error::Parameter { name, message }) => {
+                return bad(&name.replace("[blind] ", "blind."), message);
+            }
+            Err(other) => return Err(other),
+            Ok(()) => {}
+        }
         match self.download.validate() {
             Err(Error::Parameter { name, message }) => return bad(&name, message),
             Err(other) => return Err(other),
@@ -558,6 +616,23 @@ impl ExperimentConfig {
             seconds: self.time.offset_s,
             minutes: self.time.offset_min,
             hours: self.time.offset_h,
+        }
+    }
+
+    /// The orientation method `auto` stands for here (see
+    /// [`OrientationMethod::Auto`]); the others are themselves.
+    pub fn orientation_method(&self) -> OrientationMethod {
+        match self.orientation.method {
+            OrientationMethod::Auto => {
+                if self.fixed_pointing(self.search.mode).is_some() {
+                    OrientationMethod::Fixed
+                } else if self.search != SearchConfig::default() {
+                    OrientationMethod::Search
+                } else {
+                    OrientationMethod::Blind
+                }
+            }
+            m => m,
         }
     }
 

@@ -109,6 +109,10 @@ impl Experiment {
     pub fn status_json(&self) -> PathBuf {
         self.root.join("status.json")
     }
+    /// The orient stage's record of a frame's pointing.
+    pub fn frame_pointing_json(&self, id: &FrameId) -> PathBuf {
+        self.root.join("orient").join(format!("{id}.json"))
+    }
     pub fn sim_png(&self, id: &FrameId) -> PathBuf {
         self.root.join("sim").join(format!("{id}_sim.png"))
     }

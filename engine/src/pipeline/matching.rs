@@ -312,10 +312,38 @@ pub fn match_frames_with(
 
     // One clock offset for the whole timelapse (optional).
     let fit_opts = cfg.fit;
-    let start = model_of(&o);
+    let mut start = model_of(&o);
     let mut extra_dt = 0.0;
     if estimate_clock {
-        let used: Vec<&Matched> = work.iter().filter(|w| w.obs.len() >= 12).collect();
+        // The clock fit shares one pointing between its frames: it uses the
+        // frames whose own pointing (orient/<id>.json) is within 1° of the
+        // first one's, i.e. the part of the timelapse the camera was held
+        // still (all of it, unless the astronaut re-aimed it).
+        let own: Vec<Option<CameraModel>> = work
+            .iter()
+            .map(|w| {
+                super::orient::load_frame_pointing(ctx, &frames[w.frame])
+                    .ok()
+                    .flatten()
+                    .map(|p| p.model())
+            })
+            .collect();
+        let first = own.iter().flatten().next().copied();
+        if let Some(m) = first {
+            start = m;
+        }
+        let used: Vec<&Matched> = work
+            .iter()
+            .zip(&own)
+            .filter(|(w, m)| {
+                w.obs.len() >= 12
+                    && match (m, first) {
+                        (Some(m), Some(f)) => m.max_angle_change_deg(&f) <= 1.0,
+                        _ => true,
+                    }
+            })
+            .map(|(w, _)| w)
+            .collect();
         if used.len() >= 2 {
             let obs: Vec<Vec<Observation>> = used.iter().map(|w| w.obs.clone()).collect();
             let times: Vec<_> = used.iter().map(|w| w.g.time_utc).collect();
@@ -344,7 +372,8 @@ pub fn match_frames_with(
         }
     }
 
-    // Pass 2: per-frame camera fit (seeded by the previous frame) and GCPs.
+    // Pass 2: per-frame camera fit (seeded by the frame's own pointing when
+    // the orient stage found one, else by the previous frame) and GCPs.
     let mut prev = start;
     let mut grid_sets: Vec<(usize, GcpSet, FrameStatus)> = Vec::new();
     for w in &work {
@@ -368,7 +397,9 @@ pub fn match_frames_with(
             frame: w.frame,
             clock_s: w.clock_s,
         };
-        let fit = fit_frame(ctx, &shifted, &o, &prev, &fit_opts);
+        let own = super::orient::load_frame_pointing(ctx, f)?;
+        let seed = own.as_ref().map_or(prev, |p| p.model());
+        let fit = fit_frame(ctx, &shifted, &o, &seed, &fit_opts);
         let fit = match fit {
             Ok(r) => {
                 FrameCamera::save(

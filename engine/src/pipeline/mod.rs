@@ -13,6 +13,7 @@ pub mod config;
 pub mod context;
 pub mod layout;
 pub mod matching;
+pub mod orient;
 pub mod qc;
 pub mod refine;
 pub mod run;

@@ -127,7 +127,7 @@ pub fn run_with(
     };
     // What a killed run may have left: temporary files of dead processes.
     for sub in [
-        "", "sim", "gcps", "geo", "geo2", "viirs", "flow", "report", "scene",
+        "", "orient", "sim", "gcps", "geo", "geo2", "viirs", "flow", "report", "scene",
     ] {
         crate::io::sweep_stale_temps(&exp.root.join(sub))?;
     }
@@ -165,8 +165,22 @@ pub fn run_with(
     let mut done = 0.0f64;
     let result = (|| -> Result<()> {
         say(progress, done / total, "orient")?;
-        // The pointing belongs to the whole timelapse, whatever the slice.
-        stages::orient(&ctx, &all_frames, force)?;
+        // Blind: every frame of the slice on its own (tracking from its
+        // neighbour); search/fixed: one pointing for the whole timelapse,
+        // whatever the slice.
+        let orient_frames = match ctx.exp.config.orientation_method() {
+            super::config::OrientationMethod::Blind => &frames,
+            _ => &all_frames,
+        };
+        let mut k = 0.0;
+        let base = done;
+        super::orient::orient_frames(&ctx, orient_frames, &mut status, force, |f, _| {
+            k += 1.0;
+            progress(
+                ((base + WEIGHTS[0] * k / n) / total).min(1.0),
+                &format!("orient {}", f.id),
+            )
+        })?;
         done += WEIGHTS[0];
         if clock_pass && clock_path.exists() {
             // Stale: pass 1 must render without it.

@@ -179,10 +179,19 @@ pub fn simulate(
             continue;
         }
         let out = exp.sim_png(&f.id);
+        let frame_orient = exp.frame_pointing_json(&f.id);
         let s = (|| -> Result<FrameStatus> {
             let g = ctx.geometry(f, clock)?;
             let clock_path = exp.clock_json();
-            let mut all: Vec<&Path> = vec![g.photo.as_path(), &orient_path, &exp.config_path];
+            // The frame's own pointing (orient/<id>.json) when the orient
+            // stage wrote one, else the timelapse's.
+            let own = super::orient::load_frame_pointing(ctx, f)?;
+            let orient_input: &Path = if own.is_some() {
+                &frame_orient
+            } else {
+                &orient_path
+            };
+            let mut all: Vec<&Path> = vec![g.photo.as_path(), orient_input, &exp.config_path];
             if clock_path.exists() {
                 all.push(&clock_path);
             }
@@ -193,22 +202,31 @@ pub fn simulate(
             {
                 return Ok(FrameStatus::ok("simulate").with("skipped", 1.0));
             }
-            let cam = frame_camera(ctx, &g, &o);
+            let cam = match &own {
+                Some(p) => p.camera(ctx, &g),
+                None => frame_camera(ctx, &g, &o),
+            };
             let r = render(&cam, &ctx.earth, &texture, None, &RenderOptions::default())?;
             if let Some(dir) = out.parent() {
                 std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
             }
             // The camera that made the render, for the match stage's ray
             // casting (written first: a render without it is redone).
-            FrameCamera::of_render(&f.id.to_string(), g.time_utc, &cam, &o)
-                .save(&exp.sim_camera_json(&f.id))?;
+            let mut rec = FrameCamera::of_render(&f.id.to_string(), g.time_utc, &cam, &o);
+            if let Some(p) = &own {
+                rec.yaw_deg = p.yaw_deg;
+                rec.pitch_deg = p.pitch_deg;
+                rec.roll_deg = p.roll_deg;
+                rec.focal_scale = p.focal_scale;
+            }
+            rec.save(&exp.sim_camera_json(&f.id))?;
             r.write_png(&out, 8)?;
             let hit = r.latlon.hit_fraction();
             let mut st = FrameStatus::ok("simulate").with("earth_fraction", hit);
             if hit < 0.05 {
                 st.state = FrameState::Rejected;
                 st.reason = Some(format!(
-                    "the render at the timelapse pointing sees {:.1}% Earth",
+                    "the render at the frame's pointing sees {:.1}% Earth",
                     100.0 * hit
                 ));
             }

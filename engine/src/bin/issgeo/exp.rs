@@ -74,26 +74,29 @@ pub fn print_status(f: &Frame, s: &FrameStatus) {
 }
 
 pub fn orient(a: &ExpArgs) -> Result<()> {
-    let (ctx, frames, _) = open(a)?;
+    let (ctx, frames, mut status) = open(a)?;
+    stages::mark_missing(&mut status, &frames)?;
     let t = std::time::Instant::now();
-    let (o, cached) = stages::orient(&ctx, &frames, a.force)?;
-    println!(
-        "pointing        yaw {:.3} pitch {:.3} roll {:.3} deg ({:?} mode), focal ×{:.4}, k1 {:.4}",
-        o.yaw_deg, o.pitch_deg, o.roll_deg, o.mode, o.focal_scale, o.k1
-    );
-    println!(
-        "method          {} on {} (SSIM {:.4}, {} matches, refinement RMS {:.2} px, {} renders)",
-        o.method, o.frame, o.ssim, o.matches, o.rms_px, o.evaluations
-    );
-    if cached {
-        println!("cached          {}", ctx.exp.orientation_json().display());
-    } else {
+    issgeo::pipeline::orient::orient_frames(&ctx, &frames, &mut status, a.force, |f, s| {
+        print_status(f, s);
+        true
+    })?;
+    if let Ok(o) = issgeo::pipeline::stages::Orientation::load(&ctx.exp.orientation_json()) {
         println!(
-            "wrote           {} in {:.1} s",
-            ctx.exp.orientation_json().display(),
-            t.elapsed().as_secs_f64()
+            "pointing        yaw {:.3} pitch {:.3} roll {:.3} deg ({:?} mode), focal ×{:.4}, k1 {:.4} on {}",
+            o.yaw_deg, o.pitch_deg, o.roll_deg, o.mode, o.focal_scale, o.k1, o.frame
+        );
+        println!(
+            "method          {} ({} matches, refinement RMS {:.2} px)",
+            o.method, o.matches, o.rms_px
         );
     }
+    println!(
+        "wrote           {} and {} in {:.1} s",
+        ctx.exp.orientation_json().display(),
+        ctx.exp.root.join("orient").display(),
+        t.elapsed().as_secs_f64()
+    );
     Ok(())
 }
 

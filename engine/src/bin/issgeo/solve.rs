@@ -77,6 +77,11 @@ pub fn run(a: SolveArgs) -> Result<()> {
         "search NCC      median {:.3}, spread {:.3}; solved in {:.2} s",
         d.search_median_ncc, d.search_spread_ncc, elapsed
     );
+    let tm = d.timings_ms;
+    println!(
+        "timings         photo+limb {:.0} ms, sky maps {:.0} ms, search {:.0} ms, limb scan {:.0} ms, polish {:.0} ms",
+        tm[0], tm[1], tm[2], tm[3], tm[4]
+    );
     let hyps = match &sol.outcome {
         BlindOutcome::NoPointing(why) => {
             println!("no pointing     {why}");

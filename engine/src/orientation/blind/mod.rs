@@ -178,6 +178,8 @@ pub enum Source {
     Limb,
     /// The boresight/roll search over the whole reachable sky.
     Search,
+    /// A neighbouring frame's rotation, polished ([`track`]).
+    Track,
 }
 
 /// One candidate rotation.
@@ -457,6 +459,66 @@ pub fn solve_with(
         outcome: BlindOutcome::Solved(hyps),
         diagnostics: diag,
     })
+}
+
+/// Follow a camera from a predicted rotation (a neighbouring frame's): the
+/// prediction polished by the NCC pattern search at the fine resolution,
+/// with its NCC. The caller compares that NCC with the neighbour's to
+/// decide whether the track holds. `view.intrinsics` should carry the
+/// timelapse's fitted lens (focal length, k1).
+pub fn track(
+    photo: &RgbImage,
+    view: &View,
+    cat: &Catalogue,
+    cfg: &BlindConfig,
+    predicted_rot_cam_to_ecef: DMat3,
+) -> Result<Hypothesis> {
+    let fine = fine_image(photo, view, cfg)?;
+    let (_, a_polish) = working_pixels(&view.intrinsics, cfg);
+    let start = polish::Candidate {
+        rot_cam_to_ecef: predicted_rot_cam_to_ecef,
+        ncc: 0.0,
+        source: Source::Track,
+    };
+    let c = polish::polish(&fine, &cat.fine, &start, a_polish);
+    Ok(Hypothesis {
+        rot_cam_to_ecef: c.rot_cam_to_ecef,
+        ncc: c.ncc,
+        significance: 0.0,
+        source: Source::Track,
+    })
+}
+
+/// The NCC of the photo and the reference at the fine resolution for one
+/// rotation (what [`track`] compares against).
+pub fn score(
+    photo: &RgbImage,
+    view: &View,
+    cat: &Catalogue,
+    cfg: &BlindConfig,
+    rot_cam_to_ecef: DMat3,
+) -> Result<f64> {
+    let fine = fine_image(photo, view, cfg)?;
+    Ok(polish::ncc(&fine, &cat.fine, &rot_cam_to_ecef))
+}
+
+fn fine_image(photo: &RgbImage, view: &View, cfg: &BlindConfig) -> Result<photo::WorkImage> {
+    let k = &view.intrinsics;
+    if photo.dimensions() != (k.width_px, k.height_px) {
+        return Err(Error::param(
+            "photo",
+            format!(
+                "{}×{} px but the intrinsics are for {}×{}",
+                photo.width(),
+                photo.height(),
+                k.width_px,
+                k.height_px
+            ),
+        ));
+    }
+    let linear = photo::LinearPhoto::from_rgb(photo);
+    let (_, a_polish) = working_pixels(k, cfg);
+    photo::WorkImage::new(&linear, k, a_polish, None)
 }
 
 /// Angle of the rotation taking `a` to `b`, radians.
