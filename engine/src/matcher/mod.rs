@@ -409,10 +409,16 @@ impl Matcher {
     /// Keypoints and descriptors of an image. An image whose pixels are all
     /// equal gives no keypoints (and a `note`) without running the network.
     pub fn detect(&self, img: &RgbImage) -> Result<Features> {
-        self.detect_with(img, "image", &self.full)
+        self.detect_with(img, "image", &self.full, self.cfg.long_side)
     }
 
-    fn detect_with(&self, img: &RgbImage, name: &str, pool: &models::Pool) -> Result<Features> {
+    fn detect_with(
+        &self,
+        img: &RgbImage,
+        name: &str,
+        pool: &models::Pool,
+        long_side: u32,
+    ) -> Result<Features> {
         let (w, h) = img.dimensions();
         if w < MIN_IMAGE_PX || h < MIN_IMAGE_PX {
             return Err(Error::param(
@@ -422,14 +428,13 @@ impl Matcher {
                 ),
             ));
         }
-        let (wd, hd) = detect::detector_size(w, h, self.cfg.long_side);
+        let (wd, hd) = detect::detector_size(w, h, long_side);
         if wd < MIN_IMAGE_PX || hd < MIN_IMAGE_PX {
             return Err(Error::param(
                 name,
                 format!(
-                    "{w}x{h} px resized to a {} px long side is {wd}x{hd} px, below the detector's \
-                     minimum of {MIN_IMAGE_PX} px a side (aspect ratio too extreme)",
-                    self.cfg.long_side
+                    "{w}x{h} px resized to a {long_side} px long side is {wd}x{hd} px, below the \
+                     detector's minimum of {MIN_IMAGE_PX} px a side (aspect ratio too extreme)"
                 ),
             ));
         }
@@ -562,9 +567,9 @@ impl Matcher {
     }
 
     /// Padded detector pixels for an image (0 when it will be rejected).
-    fn padded_pixels(&self, img: &RgbImage) -> u64 {
+    fn padded_pixels(&self, img: &RgbImage, long_side: u32) -> u64 {
         let (w, h) = img.dimensions();
-        let (wd, hd) = detect::detector_size(w, h, self.cfg.long_side);
+        let (wd, hd) = detect::detector_size(w, h, long_side);
         u64::from(detect::padded(wd)) * u64::from(detect::padded(hd))
     }
 
@@ -572,11 +577,22 @@ impl Matcher {
     /// two threads and the pair is small enough
     /// ([`MatcherConfig::parallel_detect_max_pixels`]).
     pub fn detect_pair(&self, render: &RgbImage, photo: &RgbImage) -> Result<(Features, Features)> {
-        let pixels = self.padded_pixels(render) + self.padded_pixels(photo);
+        self.detect_pair_at(render, photo, self.cfg.long_side)
+    }
+
+    /// [`Matcher::detect_pair`] with the detector's long side given
+    /// (0: native size) instead of [`MatcherConfig::long_side`].
+    pub fn detect_pair_at(
+        &self,
+        render: &RgbImage,
+        photo: &RgbImage,
+        long_side: u32,
+    ) -> Result<(Features, Features)> {
+        let pixels = self.padded_pixels(render, long_side) + self.padded_pixels(photo, long_side);
         if self.threads >= 2 && pixels <= self.cfg.parallel_detect_max_pixels {
             let (r, p) = std::thread::scope(|s| {
-                let r = s.spawn(|| self.detect_with(render, "render", &self.half));
-                let p = self.detect_with(photo, "photo", &self.half);
+                let r = s.spawn(|| self.detect_with(render, "render", &self.half, long_side));
+                let p = self.detect_with(photo, "photo", &self.half, long_side);
                 (r.join(), p)
             });
             let r = r.map_err(|_| Error::Model {
@@ -586,8 +602,8 @@ impl Matcher {
             Ok((r?, p?))
         } else {
             Ok((
-                self.detect_with(render, "render", &self.full)?,
-                self.detect_with(photo, "photo", &self.full)?,
+                self.detect_with(render, "render", &self.full, long_side)?,
+                self.detect_with(photo, "photo", &self.full, long_side)?,
             ))
         }
     }
@@ -628,8 +644,26 @@ impl Matcher {
 
     /// The whole pipeline: detect both, match with LightGlue, flag inliers.
     pub fn match_images(&self, render: &RgbImage, photo: &RgbImage) -> Result<MatchSet> {
+        self.match_images_at(render, photo, self.cfg.long_side)
+    }
+
+    /// [`Matcher::match_images`] with the detector's long side given (0:
+    /// native size) instead of [`MatcherConfig::long_side`]: the scale at
+    /// which a pair matches best depends on how sharp the render is.
+    pub fn match_images_at(
+        &self,
+        render: &RgbImage,
+        photo: &RgbImage,
+        long_side: u32,
+    ) -> Result<MatchSet> {
+        if long_side != 0 && long_side < MIN_IMAGE_PX {
+            return Err(Error::param(
+                "long_side",
+                format!("{long_side} px is below the detector's minimum of {MIN_IMAGE_PX} px"),
+            ));
+        }
         let t0 = Instant::now();
-        let (f0, f1) = self.detect_pair(render, photo)?;
+        let (f0, f1) = self.detect_pair_at(render, photo, long_side)?;
         let t1 = Instant::now();
         let mut set = MatchSet {
             render_keypoints: f0.len(),

@@ -132,6 +132,51 @@ fn check(opts: &RefineOptions) -> Result<()> {
     Ok(())
 }
 
+/// Texels of the reference a matcher pixel should hold at most: renders
+/// are blurred to the reference's texel, and the detector finds nothing
+/// to match in a render upsampled far beyond it.
+pub const MATCH_PX_PER_TEXEL: f64 = 2.5;
+/// Smallest detector long side the scale rule picks, px.
+pub const MIN_MATCH_LONG_SIDE: u32 = 512;
+
+/// The detector long side for matching a photo against a render of a
+/// reference with texels of `texel_rad` (great-circle angle) seen through
+/// `camera`: the size at which one reference texel at the median slant
+/// range of the frame spans [`MATCH_PX_PER_TEXEL`] pixels, within
+/// [[`MIN_MATCH_LONG_SIDE`], `max_long_side`] and never above the image.
+pub fn matching_long_side(
+    camera: &Camera,
+    earth: &EarthModel,
+    texel_rad: f64,
+    max_long_side: u32,
+) -> u32 {
+    let k = &camera.intrinsics;
+    let long_px = k.width_px.max(k.height_px);
+    let cap = max_long_side.min(long_px).max(crate::matcher::MIN_IMAGE_PX);
+    // Median slant range over a coarse grid of the frame's rays.
+    let mut ranges = Vec::new();
+    for j in 0..9 {
+        for i in 0..9 {
+            let px = (i as f64 + 0.5) / 9.0 * k.width_px as f64;
+            let py = (j as f64 + 0.5) / 9.0 * k.height_px as f64;
+            let d = camera.ray_dir_ecef(px, py);
+            if let Some(p) = intersect(earth, camera.position_ecef_m, d) {
+                ranges.push((p - camera.position_ecef_m).length());
+            }
+        }
+    }
+    if ranges.is_empty() || !(texel_rad > 0.0) {
+        return cap;
+    }
+    ranges.sort_by(|a, b| a.total_cmp(b));
+    let range = ranges[ranges.len() / 2];
+    let (a, _) = earth.semi_axes_m();
+    let texel_angle = texel_rad * a / range;
+    let fov = 2.0 * (0.5 * long_px as f64 / k.focal_px()).atan();
+    let want = (MATCH_PX_PER_TEXEL * fov / texel_angle).round();
+    (want.max(MIN_MATCH_LONG_SIDE as f64) as u32).min(cap)
+}
+
 /// Observations for [`fit_camera`] from photo ↔ render matches: each match's
 /// render pixel is ray-cast to the ground with the camera that made the
 /// render (`terrain` when the render used it), and its photo pixel is scaled
@@ -224,7 +269,9 @@ pub fn refine_pointing(
     for round in 0..opts.max_rounds {
         let cam = model.camera(&k_work, &scene.earth, pos, vel);
         let rendered = render_rgb(scene, &cam)?;
-        let set = matcher.match_images(&rendered, &photo_small)?;
+        // Both images are already at the working size: the detector sees
+        // them as they are (no second resampling).
+        let set = matcher.match_images_at(&rendered, &photo_small, 0)?;
         let obs = ground_observations(
             &cam,
             &scene.earth,

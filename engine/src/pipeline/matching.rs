@@ -71,6 +71,7 @@ fn match_one(
     ctx: &Context,
     m: &crate::matcher::Matcher,
     f: &Frame,
+    texel_rad: f64,
 ) -> Result<(FrameGeometry, Camera, MatchSet, Vec<Observation>, f64)> {
     let exp = &ctx.exp;
     let sim = exp.sim_png(&f.id);
@@ -110,7 +111,15 @@ fn match_one(
             ),
         ));
     }
-    let set = m.match_images(&sim_rgb, &photo)?;
+    // The scale at which this render holds detail (issue 14's rule: a
+    // reference texel spans a few detector pixels).
+    let long_side = crate::orientation::refine::matching_long_side(
+        &render_cam,
+        &ctx.earth,
+        texel_rad,
+        m.config().long_side,
+    );
+    let set = m.match_images_at(&sim_rgb, &photo, long_side)?;
     if set.matches.is_empty() {
         return Err(Error::no_data(format!(
             "0 matches between {} and its render{}",
@@ -289,12 +298,13 @@ pub fn match_frames_with(
     let gcps_dir = exp.root.join("gcps");
     std::fs::create_dir_all(&gcps_dir).map_err(|e| Error::io(&gcps_dir, e))?;
     let m = matcher(ctx)?;
+    let texel_rad = ctx.texture()?.texel_rad();
 
     // Pass 1: matches and ground observations per frame.
     let mut work: Vec<Matched> = Vec::new();
     for &i in &todo {
         let f = &frames[i];
-        match match_one(ctx, &m, f) {
+        match match_one(ctx, &m, f, texel_rad) {
             Ok((g, render_cam, set, obs, clock_s)) => work.push(Matched {
                 frame: i,
                 clock_s,

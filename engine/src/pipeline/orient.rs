@@ -330,6 +330,13 @@ fn orient_blind(
     Ok(())
 }
 
+/// Long side of the photo and render when screening hypotheses, px.
+const SCREEN_LONG_SIDE: u32 = 640;
+/// Outlier threshold of the screening fit, working px (at least).
+const SCREEN_OUTLIER_PX: f64 = 4.0;
+/// A hypothesis confirmed by this many times `min_inliers` ends the screening.
+const CLEAR_CONFIRMATION: usize = 4;
+
 /// Tracking holds when the polished prediction fits the reference at least
 /// this fraction as well as the previous frame did.
 const TRACK_NCC_RATIO: f64 = 0.6;
@@ -410,8 +417,20 @@ fn orient_one(
         velocity_ecef_m_s: g.velocity_ecef_m_s,
         texture,
     };
+    // Screening: one round at no more than 640 px (a wrong hypothesis
+    // gives next to nothing at any size); the winner is refined at the
+    // configured size below.
+    // The screening fit also takes the radial distortion and a looser
+    // outlier threshold: the point is to tell a right hypothesis (many
+    // matches that one camera explains) from a wrong one (a handful of
+    // chance matches), and a wide lens's distortion pushes right matches at
+    // the corners beyond a threshold meant for the final fit.
     let one_round = RefineOptions {
         max_rounds: 1,
+        render_long_side: cfg.refine.render_long_side.min(SCREEN_LONG_SIDE),
+        fit_focal: true,
+        fit_k1: true,
+        outlier_px: cfg.refine.outlier_px.max(SCREEN_OUTLIER_PX),
         ..cfg.refine
     };
     let mut tried = Vec::new();
@@ -440,13 +459,22 @@ fn orient_one(
             inliers,
             failure,
         });
+        // A clear confirmation ends the screening.
+        if inliers >= CLEAR_CONFIRMATION * cfg.orientation.min_inliers {
+            break;
+        }
     }
     let need = cfg.orientation.min_inliers;
     let Some((n, mut model, mut rms)) = best.filter(|(n, _, _)| *n >= need) else {
         let got = best.map_or(0, |b| b.0);
+        let first_failure = tried
+            .iter()
+            .find_map(|t| t.failure.as_deref())
+            .map(|f| format!("; first failure: {f}"))
+            .unwrap_or_default();
         return Err(Error::no_data(format!(
             "no pointing: the best of {} hypotheses was confirmed by {got} camera-fit inliers, \
-             {need} needed ([orientation] min_inliers; {} light sources{})",
+             {need} needed ([orientation] min_inliers; {} light sources{}{first_failure})",
             tried.len(),
             sol.diagnostics.light_sources,
             if sol.diagnostics.limb_points.is_some() {

@@ -333,7 +333,7 @@ mod tests {
             w,
             h,
             lum,
-            std::path::PathBuf::from("test"),
+            std::path::Path::new("test"),
             &crate::texture::TextureOptions {
                 black_level: crate::texture::BlackLevel::None,
                 max_width: None,
