@@ -266,12 +266,16 @@ pub fn match_frames_with(
 ) -> Result<()> {
     let exp = &ctx.exp;
     let cfg = &exp.config;
-    let orient_path = exp.orientation_json();
-    let o = Orientation::load(&orient_path)?;
-    let clock_path = exp.clock_json();
     let todo: Vec<usize> = (0..frames.len())
         .filter(|&i| frames[i].photo.is_some() && status.usable_for(&frames[i].id, "match"))
         .collect();
+    // Nothing to do (e.g. no frame could be oriented): no orientation to read.
+    if todo.is_empty() {
+        return Ok(());
+    }
+    let orient_path = exp.orientation_json();
+    let o = Orientation::load(&orient_path)?;
+    let clock_path = exp.clock_json();
     let fresh = |i: usize| {
         let f = &frames[i];
         let photo = f.photo.as_deref().unwrap_or(Path::new(""));

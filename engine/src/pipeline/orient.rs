@@ -486,7 +486,18 @@ fn orient_one(
     };
     let mut inliers = n;
     if cfg.orientation.refine && cfg.refine.max_rounds > 1 {
-        if let Ok(r) = refine_pointing(&scene, &photo, &model, m, &cfg.refine) {
+        // The screening fitted k1 only to tell hypotheses apart; the
+        // refinement starts from the nominal lens unless it fits k1 itself
+        // (a k1 from one coarse round is not kept behind the user's back).
+        let start = if cfg.refine.fit_k1 {
+            model
+        } else {
+            CameraModel {
+                k1: view.intrinsics.k1,
+                ..model
+            }
+        };
+        if let Ok(r) = refine_pointing(&scene, &photo, &start, m, &cfg.refine) {
             if r.fit.inlier_count >= n / 2 {
                 model = r.model;
                 rms = r.fit.rms_px;

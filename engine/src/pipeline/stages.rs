@@ -170,6 +170,13 @@ pub fn simulate(
     mut progress: impl FnMut(&Frame, &FrameStatus) -> bool,
 ) -> Result<()> {
     let exp = &ctx.exp;
+    // Nothing to do (e.g. no frame could be oriented): no orientation to read.
+    if !frames
+        .iter()
+        .any(|f| f.photo.is_some() && status.usable_for(&f.id, "simulate"))
+    {
+        return Ok(());
+    }
     let orient_path = exp.orientation_json();
     let o = Orientation::load(&orient_path)?;
     let clock = ClockOffset::load_or_zero(&exp.clock_json())?;

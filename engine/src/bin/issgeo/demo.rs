@@ -33,8 +33,8 @@ pub struct DemoArgs {
     pub force: bool,
 }
 
-/// The real photo of the demo, its TLE and a search window (yaw, pitch,
-/// roll in degrees, North mode) wide enough not to need a guess.
+/// The real photo of the demo and its TLE: nothing else is given, the
+/// pointing is solved blind (`orientation::blind`).
 const REAL_PHOTO: &str = "photos/ISS029-E-28787.JPG";
 const REAL_TLE: &str = "tle/iss_25544_2011-10-17_quoted.tle";
 
@@ -90,8 +90,8 @@ pub fn run(a: DemoArgs) -> Result<()> {
 }
 
 /// The real photo's experiment folder: the photo in raw/, and an exp.toml
-/// with the bundled TLE, a wide pointing search and a matcher sized for
-/// the 640 px archive JPEG.
+/// with the mission and the bundled TLE only, as a new user would write it
+/// (no pointing window: the orient stage solves the pointing blind).
 fn write_real_experiment(dir: &Path) -> Result<()> {
     let raw = dir.join("raw");
     std::fs::create_dir_all(&raw).with_context(|| format!("creating {}", raw.display()))?;
@@ -105,12 +105,7 @@ fn write_real_experiment(dir: &Path) -> Result<()> {
     let exp = format!(
         "# Made by `issgeo demo`: one real ISS night photo, run end to end.\n\
          [experiment]\nmission = \"ISS029\"\n\n\
-         [orbit]\ntle = [{tle:?}]\n\n\
-         [search]\nyaw = {{ min_deg = -90.0, max_deg = 10.0, step_deg = 10.0 }}\n\
-         pitch = {{ min_deg = 40.0, max_deg = 75.0, step_deg = 5.0 }}\n\
-         roll = {{ min_deg = -10.0, max_deg = 10.0, step_deg = 5.0 }}\n\n\
-         [matcher]\nlong_side = 640\n\n\
-         [refine]\nrender_long_side = 640\noutlier_px = 4.0\n",
+         [orbit]\ntle = [{tle:?}]\n",
         tle = path_str(&tle)?
     );
     let path = dir.join("exp.toml");

@@ -30,7 +30,7 @@ pub struct Geometry {
     /// Geocentric nadir, unit ECEF.
     pub nadir_ecef: DVec3,
     /// Tangent basis of the map (e₁ east at the sub-point, e₂ = c × e₁,
-    /// which is north).
+    /// which is south: c points down).
     pub e1: DVec3,
     pub e2: DVec3,
     /// Distance from the Earth's centre, metres.
@@ -343,27 +343,34 @@ mod tests {
         let earth = EarthModel::Wgs84;
         let g = geometry();
         let m = SkyMap::render(&g, &earth, &tex, 0.5f64.to_radians()).unwrap();
-        // Direction to the bright spot.
-        let target = earth.to_ecef(crate::earth::Geodetic::from_degrees(lat + 0.5, lon + 0.5, 0.0));
+        // Direction to the centre of the bright square (rows 92–93 span
+        // 44°–43° N, columns 188–189 span 86°–85° W).
+        let target =
+            earth.to_ecef(crate::earth::Geodetic::from_degrees(lat - 0.5, lon + 0.5, 0.0));
         let d = (target - g.position_ecef_m).normalize();
         let (x, y) = g.laea(d);
-        let u = (x / m.pixel + m.n as f64 * 0.5 - 0.5).round() as usize;
-        let v = (m.n as f64 * 0.5 - y / m.pixel - 0.5).round() as usize;
-        let mut best = (0.0f32, 0usize, 0usize);
+        let u = x / m.pixel + m.n as f64 * 0.5 - 0.5;
+        let v = m.n as f64 * 0.5 - y / m.pixel - 0.5;
+        // From 410 km a 1° square spans ~10° of the view, so the map shows
+        // a plateau: its luminance-weighted centroid is where the square is.
+        let (mut sw, mut su, mut sv) = (0.0f64, 0.0f64, 0.0f64);
         for vv in 0..m.n {
             for uu in 0..m.n {
-                let l = m.luminance[vv * m.n + uu];
-                if l > best.0 {
-                    best = (l, uu, vv);
-                }
+                let l = m.luminance[vv * m.n + uu] as f64;
+                sw += l;
+                su += l * uu as f64;
+                sv += l * vv as f64;
             }
         }
-        assert!(best.0 > 0.0);
+        assert!(sw > 0.0);
+        let (cu, cv) = (su / sw, sv / sw);
         assert!(
-            (best.1 as i64 - u as i64).abs() <= 2 && (best.2 as i64 - v as i64).abs() <= 2,
-            "brightest map pixel {:?}, expected near ({u}, {v})",
-            (best.1, best.2)
+            (cu - u).abs() <= 2.0 && (cv - v).abs() <= 2.0,
+            "light centroid ({cu:.1}, {cv:.1}), expected near ({u:.1}, {v:.1})"
         );
+        // Nothing lit far from it.
+        let far = g.direction(-x, -y);
+        assert_eq!(m.luminance_at(far), 0.0);
         assert!(m.signal_at(d) > 0.0, "the signal is positive on the light");
         assert!(m.hit_count() > m.n * m.n / 2);
     }
