@@ -146,16 +146,14 @@ pub fn camera_rotation(
 /// |RᵀR − I| entry, or |det R − 1| when larger (NaN when an entry is not
 /// finite). A rotation built in f64 scores ~1e-15.
 pub fn rotation_error(m: DMat3) -> f64 {
+    if !m.to_cols_array().iter().all(|v| v.is_finite()) {
+        return f64::NAN;
+    }
     let ortho = (m.transpose() * m - DMat3::IDENTITY)
         .to_cols_array()
         .iter()
-        .fold(0.0f64, |acc, v| if v.is_nan() { f64::NAN } else { acc.max(v.abs()) });
-    let det = (m.determinant() - 1.0).abs();
-    if ortho.is_nan() || det.is_nan() {
-        f64::NAN
-    } else {
-        ortho.max(det)
-    }
+        .fold(0.0f64, |acc, v| acc.max(v.abs()));
+    ortho.max((m.determinant() - 1.0).abs())
 }
 
 /// Largest [`rotation_error`] accepted as a rotation (a rotation read back
@@ -230,7 +228,10 @@ pub fn pointing_from_rotation(
         let (pitch_rad, u0) = if cos_pitch > 0.0 {
             (0.0, h0)
         } else {
-            (std::f64::consts::PI, initial_up(u, h0, std::f64::consts::PI))
+            (
+                std::f64::consts::PI,
+                initial_up(u, h0, std::f64::consts::PI),
+            )
         };
         let up_h = image_up - image_up.dot(u) * u;
         return Ok(Pointing {
@@ -383,7 +384,18 @@ mod tests {
     const PI: f64 = std::f64::consts::PI;
     const YAWS: [f64; 7] = [-PI, -2.0, -0.4, 0.0, 1e-12, 1.2, PI];
     const PITCHES: [f64; 12] = [
-        0.0, 1e-12, -1e-12, 1e-7, -0.3, 0.3, 1.2, 1.5707963267948966, 2.5, -2.5, 3.1, -1.2,
+        0.0,
+        1e-12,
+        -1e-12,
+        1e-7,
+        -0.3,
+        0.3,
+        1.2,
+        1.5707963267948966,
+        2.5,
+        -2.5,
+        3.1,
+        -1.2,
     ];
     const ROLLS: [f64; 6] = [-PI, -0.5, 0.0, 1e-12, 0.2, PI];
     const MODES: [OrientationMode; 2] = [OrientationMode::North, OrientationMode::Forward];
@@ -430,7 +442,11 @@ mod tests {
     fn every_pose_of_the_sweep_is_a_proper_rotation() {
         for (lat, lon, v, p) in sweep() {
             let m = camera_rotation(&EarthModel::Wgs84, lat, lon, v, &p);
-            assert!(rotation_error(m) < 1e-14, "{p:?} at {lat}, {lon}: {}", rotation_error(m));
+            assert!(
+                rotation_error(m) < 1e-14,
+                "{p:?} at {lat}, {lon}: {}",
+                rotation_error(m)
+            );
             assert_orthonormal(m);
             // The view axis is off the nadir by |pitch| (mod 2π), whatever
             // the yaw and roll.
@@ -503,7 +519,10 @@ mod tests {
                 }
             }
         }
-        assert!(degenerate > 100, "the numerical form degenerates at {degenerate} points");
+        assert!(
+            degenerate > 100,
+            "the numerical form degenerates at {degenerate} points"
+        );
     }
 
     #[test]
@@ -515,7 +534,11 @@ mod tests {
             assert!((0.0..=PI).contains(&q.pitch_rad), "{q:?}");
             assert!(q.yaw_rad.abs() <= PI && q.roll_rad.abs() <= PI, "{q:?}");
             let back = camera_rotation(&EarthModel::Wgs84, lat, lon, v, &q);
-            assert!(max_diff(m, back) < 1e-9, "{p:?} -> {q:?}: {}", max_diff(m, back));
+            assert!(
+                max_diff(m, back) < 1e-9,
+                "{p:?} -> {q:?}: {}",
+                max_diff(m, back)
+            );
             let (sp, _) = p.pitch_rad.sin_cos();
             if sp > 1e-6 && p.pitch_rad > 0.0 && p.pitch_rad < PI {
                 // Away from the nadir and zenith the pointing itself comes back.
@@ -595,7 +618,10 @@ mod tests {
             let e = pointing_from_rotation(lat, lon, v, m, OrientationMode::North)
                 .unwrap_err()
                 .to_string();
-            assert!(e.contains("rot_cam_to_ecef") && e.contains("not a rotation"), "{what}: {e}");
+            assert!(
+                e.contains("rot_cam_to_ecef") && e.contains("not a rotation"),
+                "{what}: {e}"
+            );
             assert!(check_rotation(m, "x").is_err(), "{what}");
         }
         assert!(check_rotation(good, "x").is_ok());

@@ -21,6 +21,10 @@ pub struct MosaicSummary {
     pub included: Vec<String>,
     /// Frames left out, with why.
     pub excluded: Vec<(String, String)>,
+    /// Accepted frames whose rectified raster GDAL cannot open (also in
+    /// `excluded`): (ID, the error naming the file). The pipeline rejects
+    /// them.
+    pub failed: Vec<(String, String)>,
     /// (west, south, east, north), degrees.
     pub bounds_deg: (f64, f64, f64, f64),
 }
@@ -34,8 +38,10 @@ pub fn accepted(state: FrameState, low_confidence_too: bool) -> bool {
     }
 }
 
-/// Write the mosaic of an experiment (see the module doc). An experiment
-/// with no accepted rectified frame is an error ([`Error::NoData`]) and
+/// Write the mosaic of an experiment (see the module doc). An accepted
+/// frame whose `geo/<id>_rect.tif` GDAL cannot open is left out and named in
+/// [`MosaicSummary::failed`]; the others go in. An experiment with no
+/// usable accepted rectified frame is an error ([`Error::NoData`]) and
 /// leaves any previous mosaic alone.
 pub fn write_mosaic(
     exp: &Experiment,
@@ -46,6 +52,7 @@ pub fn write_mosaic(
     let mut sources = Vec::new();
     let mut included = Vec::new();
     let mut excluded = Vec::new();
+    let mut failed = Vec::new();
     for f in frames {
         let id = f.id.to_string();
         let state = status.frames.get(&id).map(|s| s.state);
@@ -57,7 +64,15 @@ pub fn write_mosaic(
                 Some(crate::export::scene::state_name(s).to_string())
             }
             _ if !tif.exists() => Some(format!("no {}", tif.display())),
-            _ => None,
+            // A raster GDAL cannot open would fail the whole mosaic.
+            _ => match crate::io::mosaic::raster_extent(&tif) {
+                Ok(_) => None,
+                Err(e) => {
+                    let why = format!("mosaic: {e}");
+                    failed.push((id.clone(), why.clone()));
+                    Some(why)
+                }
+            },
         };
         match why {
             Some(w) => excluded.push((id, w)),
@@ -88,6 +103,7 @@ pub fn write_mosaic(
         cog,
         included,
         excluded,
+        failed,
         bounds_deg: extent.bounds(),
     })
 }
@@ -165,6 +181,24 @@ mod tests {
         let m = write_mosaic(&exp, &frames, &status).unwrap();
         assert_eq!(m.included.len(), 3);
         assert!((m.bounds_deg.2 - 15.0).abs() < 1e-9);
+
+        assert!(m.failed.is_empty());
+
+        // An accepted frame whose raster is corrupt is left out and named;
+        // the others still make the mosaic.
+        let corrupt = root.join("geo").join("ISS999-E-000003_rect.tif");
+        let good3 = std::fs::read(&corrupt).unwrap();
+        std::fs::write(&corrupt, &good3[..100]).unwrap();
+        let m = write_mosaic(&exp, &frames, &status).unwrap();
+        assert_eq!(m.included, ["ISS999-E-000001", "ISS999-E-000004"]);
+        assert_eq!(m.failed.len(), 1, "{:?}", m.failed);
+        assert_eq!(m.failed[0].0, "ISS999-E-000003");
+        assert!(
+            m.failed[0].1.contains("ISS999-E-000003_rect.tif"),
+            "{:?}",
+            m.failed
+        );
+        std::fs::write(&corrupt, &good3).unwrap();
 
         // Nothing accepted: an error, naming the folder.
         let mut none = status.clone();

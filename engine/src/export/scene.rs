@@ -20,7 +20,10 @@
 //!
 //! A frame's camera is its fitted one (`gcps/<id>_camera.json`, source
 //! "fitted") or else the camera of its render (`sim/<id>_sim.json`, source
-//! "render"); frames with neither are left out.
+//! "render"); frames with neither are left out, and so are frames whose
+//! camera file cannot be read or holds a matrix that is not a rotation
+//! (listed in [`SceneSummary::skipped`] with why: the pipeline records them
+//! as the frame's status).
 
 use std::path::{Path, PathBuf};
 
@@ -155,47 +158,84 @@ pub fn save_scene(path: &Path, scene: &SceneFile) -> Result<()> {
     crate::io::write_bytes_atomic(path, text.as_bytes())
 }
 
-/// `scene/scene.json` of an experiment: every frame with a camera (see the
-/// module doc). Returns its path; an experiment without any camera is an
-/// error ([`Error::NoData`]).
-pub fn write_scene(ctx: &Context, frames: &[Frame], status: &StatusFile) -> Result<PathBuf> {
+/// What [`write_scene`] wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneSummary {
+    pub path: PathBuf,
+    /// IDs of the frames in the scene.
+    pub included: Vec<String>,
+    /// Frames with a camera file that could not be used: (ID, why, naming
+    /// the file).
+    pub skipped: Vec<(String, String)>,
+}
+
+/// The camera of a frame for the scene: the fitted one, else the render's;
+/// `Ok(None)` when it has neither, an error naming the file when the file
+/// cannot be read or its matrix is not a rotation.
+pub fn scene_camera(
+    exp: &crate::pipeline::Experiment,
+    f: &Frame,
+) -> Result<Option<(FrameCamera, &'static str)>> {
+    let (path, source) = if exp.camera_json(&f.id).exists() {
+        (exp.camera_json(&f.id), "fitted")
+    } else if exp.sim_camera_json(&f.id).exists() {
+        (exp.sim_camera_json(&f.id), "render")
+    } else {
+        return Ok(None);
+    };
+    let c = FrameCamera::load(&path)?;
+    crate::camera::pose::check_rotation(
+        DMat3::from_cols_array(&c.rot_cam_to_ecef),
+        "rot_cam_to_ecef",
+    )
+    .map_err(|e| Error::decode(&path, e.to_string()))?;
+    if !c.position_ecef_m.iter().all(|v| v.is_finite()) {
+        return Err(Error::decode(&path, "position_ecef_m is not finite"));
+    }
+    Ok(Some((c, source)))
+}
+
+/// `scene/scene.json` of an experiment: every frame with a usable camera
+/// (see the module doc). A frame whose camera cannot be used is left out
+/// and named in [`SceneSummary::skipped`]; an experiment without any usable
+/// camera is an error ([`Error::NoData`]).
+pub fn write_scene(ctx: &Context, frames: &[Frame], status: &StatusFile) -> Result<SceneSummary> {
     let exp = &ctx.exp;
     let mut cams = Vec::new();
+    let mut skipped = Vec::new();
     for f in frames {
         let state = status
             .frames
             .get(&f.id.to_string())
             .map_or("ok", |s| state_name(s.state));
-        let (path, source) = if exp.camera_json(&f.id).exists() {
-            (exp.camera_json(&f.id), "fitted")
-        } else if exp.sim_camera_json(&f.id).exists() {
-            (exp.sim_camera_json(&f.id), "render")
-        } else {
-            continue;
-        };
-        let c = FrameCamera::load(&path)?;
-        let r = DMat3::from_cols_array(&c.rot_cam_to_ecef);
-        let err = (r.transpose() * r - DMat3::IDENTITY)
-            .to_cols_array()
-            .iter()
-            .fold(0.0f64, |m, v| m.max(v.abs()));
-        if !(err < 1e-6) {
-            return Err(Error::decode(
-                &path,
-                format!("rot_cam_to_ecef is not a rotation (|RᵀR − I| = {err:.2e})"),
-            ));
+        match scene_camera(exp, f) {
+            Ok(Some((c, source))) => cams.push(SceneCamera::of(&c, source, state)),
+            Ok(None) => {}
+            Err(e) => skipped.push((f.id.to_string(), format!("scene: {e}"))),
         }
-        cams.push(SceneCamera::of(&c, source, state));
     }
     if cams.is_empty() {
         return Err(Error::no_data(format!(
-            "no frame of {} has a camera (gcps/<id>_camera.json or sim/<id>_sim.json): \
-             run `issgeo simulate` or `issgeo match` first",
-            exp.root.display()
+            "no frame of {} has a usable camera (gcps/<id>_camera.json or sim/<id>_sim.json){}",
+            exp.root.display(),
+            if skipped.is_empty() {
+                ": run `issgeo simulate` or `issgeo match` first".to_string()
+            } else {
+                format!(
+                    "; {} left out: {}",
+                    skipped.len(),
+                    skipped
+                        .iter()
+                        .map(|(_, why)| why.as_str())
+                        .collect::<Vec<_>>()
+                        .join("; ")
+                )
+            }
         )));
     }
     let texture =
         std::fs::canonicalize(&ctx.texture_path).map_err(|e| Error::io(&ctx.texture_path, e))?;
+    let included = cams.iter().map(|c| c.id.clone()).collect();
     let scene = SceneFile {
         conventions: CONVENTIONS.into(),
         earth: SceneEarth::of(&ctx.earth),
@@ -204,7 +244,11 @@ pub fn write_scene(ctx: &Context, frames: &[Frame], status: &StatusFile) -> Resu
     };
     let out = exp.root.join("scene").join("scene.json");
     save_scene(&out, &scene)?;
-    Ok(out)
+    Ok(SceneSummary {
+        path: out,
+        included,
+        skipped,
+    })
 }
 
 #[cfg(test)]
@@ -214,10 +258,12 @@ mod tests {
     use glam::DVec3;
 
     /// A camera 420 km above (lat, lon), 320 × 214 px, 24 mm lens, looking
-    /// 20° off nadir towards north (not straight down: `Camera::place` at
-    /// pitch 0 in North mode returns a degenerate rotation on main, see the
-    /// report).
+    /// 20° off nadir towards north.
     pub(crate) fn test_camera(lat_deg: f64, lon_deg: f64) -> Camera {
+        test_camera_at_pitch(lat_deg, lon_deg, 20.0)
+    }
+
+    pub(crate) fn test_camera_at_pitch(lat_deg: f64, lon_deg: f64, pitch_deg: f64) -> Camera {
         let earth = EarthModel::Wgs84;
         let pos = earth.to_ecef(crate::earth::Geodetic {
             lat_rad: lat_deg.to_radians(),
@@ -239,7 +285,7 @@ mod tests {
             &earth,
             pos,
             vel,
-            &Pointing::from_degrees(0.0, 20.0, 0.0, OrientationMode::North),
+            &Pointing::from_degrees(0.0, pitch_deg, 0.0, OrientationMode::North),
         )
     }
 
@@ -291,6 +337,60 @@ mod tests {
         assert_eq!(s.principal_point_px, [160.0, 107.0]);
         assert!((s.position_ecef_km[0] * 1000.0 - s.position_ecef_m[0]).abs() < 1e-6);
         assert!((s.sensor_mm[0] - 35.9).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_camera_that_is_not_a_rotation_is_skipped_and_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path();
+        for d in ["raw", "gcps", "sim"] {
+            std::fs::create_dir_all(root.join(d)).unwrap();
+        }
+        image::GrayImage::new(8, 4)
+            .save(root.join("tex.png"))
+            .unwrap();
+        std::fs::write(root.join("exp.toml"), "[paths]\ntexture = \"tex.png\"\n").unwrap();
+        let ids = ["ISS999-E-000001", "ISS999-E-000002", "ISS999-E-000003"];
+        for id in ids {
+            std::fs::write(root.join("raw").join(format!("{id}.JPG")), b"x").unwrap();
+        }
+        // Frame 1: straight down (pitch exactly 0, the case that used to
+        // give a non-rotation); frame 2: a render camera whose matrix is
+        // not a rotation; frame 3: no camera at all.
+        let mut good = frame_camera(&test_camera_at_pitch(48.9, 2.3, 0.0));
+        good.frame = ids[0].into();
+        good.save(&root.join("gcps").join(format!("{}_camera.json", ids[0])))
+            .unwrap();
+        let mut bad = good.clone();
+        bad.frame = ids[1].into();
+        bad.rot_cam_to_ecef[0] = bad.rot_cam_to_ecef[3];
+        bad.rot_cam_to_ecef[1] = bad.rot_cam_to_ecef[4];
+        bad.rot_cam_to_ecef[2] = bad.rot_cam_to_ecef[5];
+        let bad_path = root.join("sim").join(format!("{}_sim.json", ids[1]));
+        bad.save(&bad_path).unwrap();
+        let exp = crate::pipeline::Experiment::open(root).unwrap();
+        let frames = exp.frames().unwrap();
+        let ctx = Context::new(exp).unwrap();
+        let s = write_scene(&ctx, &frames, &StatusFile::default()).unwrap();
+        assert_eq!(s.included, [ids[0]]);
+        assert_eq!(s.skipped.len(), 1, "{:?}", s.skipped);
+        let (id, why) = &s.skipped[0];
+        assert_eq!(id, ids[1]);
+        assert!(
+            why.contains(&bad_path.display().to_string()) && why.contains("not a rotation"),
+            "{why}"
+        );
+        let file: SceneFile =
+            serde_json::from_str(&std::fs::read_to_string(&s.path).unwrap()).unwrap();
+        assert_eq!(file.frames.len(), 1);
+        // Nothing usable at all: NoData, naming what was left out.
+        std::fs::remove_file(root.join("gcps").join(format!("{}_camera.json", ids[0]))).unwrap();
+        match write_scene(&ctx, &frames, &StatusFile::default()) {
+            Err(e @ Error::NoData { .. }) => {
+                assert!(e.to_string().contains("not a rotation"), "{e}")
+            }
+            other => panic!("expected NoData, got {other:?}"),
+        }
     }
 
     /// Blender headless: rebuild the scene with `scripts/blender_scene.py`,

@@ -452,6 +452,10 @@ impl ExperimentConfig {
                 return bad(k, format!("{v} is not a number"));
             }
         }
+        if let Err(e) = self.time_offset().validate() {
+            return bad("time.offset_s", e.to_string());
+        }
+        self.validate_ranges(path)?;
         if let Some([w, h]) = self.camera.sensor_mm {
             if !(w > 0.0 && h > 0.0 && w.is_finite() && h.is_finite()) {
                 return bad("camera.sensor_mm", format!("[{w}, {h}] must be > 0"));
@@ -461,12 +465,6 @@ impl ExperimentConfig {
             if !(f > 0.0 && f.is_finite()) {
                 return bad("camera.focal_mm", format!("{f} must be > 0"));
             }
-        }
-        if !(self.orbit.max_gap_days > 0.0) {
-            return bad(
-                "orbit.max_gap_days",
-                format!("{} must be > 0", self.orbit.max_gap_days),
-            );
         }
         self.orbit
             .earth_model()
@@ -610,6 +608,181 @@ impl ExperimentConfig {
         Ok(())
     }
 
+    /// The numbers of every section against their allowed ranges (the
+    /// error names the key and the range), then every other number against
+    /// NaN and ±inf, which TOML accepts (`yaw_deg = nan`) and no key means.
+    fn validate_ranges(&self, path: &Path) -> Result<()> {
+        use Bound::{Closed, Open};
+        let bad = |key: &str, msg: String| Err(Error::decode_at(path, key.to_string(), msg));
+        let inf = f64::INFINITY;
+        let (gt0, ge0) = ((Open(0.0), Open(inf)), (Closed(0.0), Open(inf)));
+        let within = |lo: f64, hi: f64| (Closed(lo), Closed(hi));
+        let (o, sc, r, f) = (&self.orientation, &self.search, &self.refine, &self.fit);
+        let (m, g, gg, gf) = (&self.matcher, &self.gcp, &self.gcp_grid, &self.gcp_filter);
+        let mut checks: Vec<(String, f64, (Bound, Bound))> = [
+            (
+                "orbit.max_gap_days",
+                self.orbit.max_gap_days,
+                (Open(0.0), Closed(36_500.0)),
+            ),
+            ("camera.k1", self.camera.k1, within(-1.0, 1.0)),
+            ("search.alpha", sc.alpha, ge0),
+            (
+                "search.render_long_side",
+                f64::from(sc.render_long_side),
+                within(16.0, 8192.0),
+            ),
+            (
+                "refine.render_long_side",
+                f64::from(r.render_long_side),
+                within(16.0, 16384.0),
+            ),
+            ("refine.stop_change_deg", r.stop_change_deg, ge0),
+            ("refine.robust_scale_px", r.robust_scale_px, gt0),
+            ("refine.outlier_px", r.outlier_px, gt0),
+            (
+                "refine.max_iterations",
+                r.max_iterations as f64,
+                (Closed(1.0), Open(inf)),
+            ),
+            ("fit.robust_scale_px", f.robust_scale_px, gt0),
+            ("fit.outlier_px", f.outlier_px, gt0),
+            (
+                "fit.max_iterations",
+                f.max_iterations as f64,
+                (Closed(1.0), Open(inf)),
+            ),
+            (
+                "matcher.max_keypoints",
+                m.max_keypoints as f64,
+                within(1.0, 8192.0),
+            ),
+            (
+                "matcher.match_threshold",
+                f64::from(m.match_threshold),
+                within(0.0, 1.0),
+            ),
+            ("matcher.ransac_px", m.ransac_px, gt0),
+            (
+                "gcp.support_radius_frac",
+                g.support_radius_frac,
+                (Open(0.0), Closed(1.0)),
+            ),
+            ("gcp.max_local_residual_px", g.max_local_residual_px, ge0),
+            (
+                "gcp.far_field_refine_above_deg",
+                g.far_field_refine_above_deg,
+                within(0.0, 90.0),
+            ),
+            ("gcp_grid.tps_lambda", gg.tps_lambda, ge0),
+            ("gcp_grid.model.clip_sigma", gg.model.clip_sigma, gt0),
+            ("gcp_grid.model.min_clip_px", gg.model.min_clip_px, ge0),
+            ("gcp_grid.grid.step_px", gg.grid.step_px, ge0),
+            ("gcp_grid.grid.margin_px", gg.grid.margin_px, ge0),
+            (
+                "gcp_grid.grid.support_margin_px",
+                gg.grid.support_margin_px,
+                ge0,
+            ),
+            (
+                "gcp_grid.grid.max_view_angle_deg",
+                gg.grid.max_view_angle_deg,
+                (Open(0.0), Closed(90.0)),
+            ),
+            ("gcp_filter.temporal.sigma", gf.temporal.sigma, gt0),
+            (
+                "gcp_filter.temporal.min_reject_km",
+                gf.temporal.min_reject_km,
+                ge0,
+            ),
+            ("gcp_filter.temporal.max_gap_s", gf.temporal.max_gap_s, ge0),
+            ("gcp_filter.spatial.radius_km", gf.spatial.radius_km, gt0),
+            ("georef.max_error_px", self.georef.max_error_px, gt0),
+        ]
+        .into_iter()
+        .map(|(k, v, b)| (k.to_string(), v, b))
+        .collect();
+        for (k, v, lim) in [
+            ("orientation.yaw_deg", o.yaw_deg, 360.0),
+            ("orientation.pitch_deg", o.pitch_deg, 90.0),
+            ("orientation.roll_deg", o.roll_deg, 360.0),
+        ] {
+            if let Some(v) = v {
+                checks.push((k.into(), v, within(-lim, lim)));
+            }
+        }
+        for (i, (axis, a, lim)) in [
+            ("yaw", &sc.yaw, 360.0),
+            ("pitch", &sc.pitch, 90.0),
+            ("roll", &sc.roll, 360.0),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            checks.extend([
+                (
+                    format!("search.{axis}.min_deg"),
+                    a.min_deg,
+                    within(-lim, lim),
+                ),
+                (
+                    format!("search.{axis}.max_deg"),
+                    a.max_deg,
+                    within(-lim, lim),
+                ),
+                (
+                    format!("search.{axis}.step_deg"),
+                    a.step_deg,
+                    (Open(0.0), Closed(360.0)),
+                ),
+                (
+                    format!("search.fine_half_window_deg ({axis})"),
+                    sc.fine_half_window_deg[i],
+                    within(0.0, 180.0),
+                ),
+                (
+                    format!("search.fine_step_deg ({axis})"),
+                    sc.fine_step_deg[i],
+                    (Open(0.0), Closed(180.0)),
+                ),
+            ]);
+        }
+        if m.long_side != 0 && m.long_side < crate::matcher::MIN_IMAGE_PX {
+            return bad(
+                "matcher.long_side",
+                format!(
+                    "{} px is below {} px (0 = the photo's own size)",
+                    m.long_side,
+                    crate::matcher::MIN_IMAGE_PX
+                ),
+            );
+        }
+        for (key, v, (lo, hi)) in &checks {
+            let inside = match lo {
+                Closed(l) => v >= l,
+                Open(l) => v > l,
+            } && match hi {
+                Closed(h) => v <= h,
+                Open(h) => v < h,
+            };
+            if !inside {
+                return bad(key, format!("{v} is outside {}", Bound::describe(*lo, *hi)));
+            }
+        }
+        for (axis, r) in [("yaw", &sc.yaw), ("pitch", &sc.pitch), ("roll", &sc.roll)] {
+            if let Err(e) = r.values() {
+                return bad(&format!("search.{axis}"), e.to_string());
+            }
+        }
+        // Whatever has no range of its own must still be a number.
+        let tree =
+            toml::Value::try_from(self).map_err(|e| Error::param("config", e.to_string()))?;
+        if let Some((key, v)) = first_non_finite(&tree, "") {
+            return bad(&key, format!("{v} is not a finite number"));
+        }
+        Ok(())
+    }
+
     /// The time offset of `[time]`.
     pub fn time_offset(&self) -> crate::camera::TimeOffset {
         crate::camera::TimeOffset {
@@ -653,6 +826,59 @@ impl ExperimentConfig {
     /// The configuration as TOML (what a run used, for the record).
     pub fn to_toml(&self) -> Result<String> {
         toml::to_string(self).map_err(|e| Error::param("config", e.to_string()))
+    }
+}
+
+/// One end of an allowed range.
+#[derive(Clone, Copy, Debug)]
+enum Bound {
+    Closed(f64),
+    Open(f64),
+}
+
+impl Bound {
+    /// "[0, 90]", "(0, ∞)".
+    fn describe(lo: Bound, hi: Bound) -> String {
+        let num = |v: f64| {
+            if v.is_infinite() {
+                if v > 0.0 {
+                    "∞".to_string()
+                } else {
+                    "−∞".to_string()
+                }
+            } else {
+                format!("{v}")
+            }
+        };
+        let (l, a) = match lo {
+            Bound::Closed(v) => ('[', v),
+            Bound::Open(v) => ('(', v),
+        };
+        let (h, b) = match hi {
+            Bound::Closed(v) => (']', v),
+            Bound::Open(v) => (')', v),
+        };
+        format!("{l}{}, {}{h}", num(a), num(b))
+    }
+}
+
+/// The dotted key and value of the first float in `v` that is NaN or ±inf.
+fn first_non_finite(v: &toml::Value, key: &str) -> Option<(String, f64)> {
+    match v {
+        toml::Value::Float(f) if !f.is_finite() => Some((key.to_string(), *f)),
+        toml::Value::Table(t) => t.iter().find_map(|(k, v)| {
+            let key = if key.is_empty() {
+                k.clone()
+            } else {
+                format!("{key}.{k}")
+            };
+            first_non_finite(v, &key)
+        }),
+        toml::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .find_map(|(i, v)| first_non_finite(v, &format!("{key}[{i}]"))),
+        _ => None,
     }
 }
 
@@ -722,6 +948,110 @@ mod tests {
             let e = parse(text).unwrap_err().to_string();
             assert!(e.contains(key), "{text}: {e}");
         }
+    }
+
+    #[test]
+    fn non_finite_and_out_of_range_numbers_name_the_key_and_the_range() {
+        let fixed = "[orientation]\nyaw_deg = 0.0\npitch_deg = 40.0\nroll_deg = 0.0\n";
+        for (text, key, range) in [
+            (
+                fixed.replace("yaw_deg = 0.0", "yaw_deg = nan"),
+                "orientation.yaw_deg",
+                "[-360, 360]",
+            ),
+            (
+                fixed.replace("pitch_deg = 40.0", "pitch_deg = inf"),
+                "orientation.pitch_deg",
+                "[-90, 90]",
+            ),
+            (
+                fixed.replace("roll_deg = 0.0", "roll_deg = -400.0"),
+                "orientation.roll_deg",
+                "[-360, 360]",
+            ),
+            (
+                "[orbit]\nmax_gap_days = -1.0\n".into(),
+                "orbit.max_gap_days",
+                "(0, 36500]",
+            ),
+            (
+                "[orbit]\nmax_gap_days = inf\n".into(),
+                "orbit.max_gap_days",
+                "(0, 36500]",
+            ),
+            (
+                "[search]\nyaw = { min_deg = -10.0, max_deg = 10.0, step_deg = -2.0 }\n".into(),
+                "search.yaw.step_deg",
+                "(0, 360]",
+            ),
+            (
+                "[search]\npitch = { min_deg = 0.0, max_deg = nan, step_deg = 5.0 }\n".into(),
+                "search.pitch.max_deg",
+                "[-90, 90]",
+            ),
+            (
+                "[search]\nfine_step_deg = [2.0, 0.0, 1.0]\n".into(),
+                "search.fine_step_deg (pitch)",
+                "(0, 180]",
+            ),
+            ("[search]\nalpha = -0.1\n".into(), "search.alpha", "[0, ∞)"),
+            (
+                "[fit]\noutlier_px = 0.0\n".into(),
+                "fit.outlier_px",
+                "(0, ∞)",
+            ),
+            (
+                "[refine]\nrobust_scale_px = nan\n".into(),
+                "refine.robust_scale_px",
+                "(0, ∞)",
+            ),
+            (
+                "[matcher]\nmatch_threshold = 1.5\n".into(),
+                "matcher.match_threshold",
+                "[0, 1]",
+            ),
+            (
+                "[matcher]\nransac_px = -inf\n".into(),
+                "matcher.ransac_px",
+                "(0, ∞)",
+            ),
+            ("[camera]\nk1 = 3.0\n".into(), "camera.k1", "[-1, 1]"),
+            (
+                "[georef]\nmax_error_px = 0.0\n".into(),
+                "georef.max_error_px",
+                "(0, ∞)",
+            ),
+            (
+                "[gcp_filter.spatial]\nradius_km = nan\n".into(),
+                "gcp_filter.spatial.radius_km",
+                "(0, ∞)",
+            ),
+        ] {
+            let e = parse(&text).unwrap_err().to_string();
+            assert!(
+                e.contains("exp.toml") && e.contains(key) && e.contains(range),
+                "{text}: {e}"
+            );
+        }
+        // A coarse grid of more than 10,000 values names its section.
+        let e = parse("[search]\nyaw = { min_deg = -180.0, max_deg = 180.0, step_deg = 0.001 }\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("search.yaw") && e.contains("10000"), "{e}");
+        // A time offset beyond a year.
+        let e = parse("[time]\noffset_h = 1e6\n").unwrap_err().to_string();
+        assert!(e.contains("time.offset") && e.contains("one year"), "{e}");
+        // Keys without a range of their own are still refused as NaN / inf.
+        for (text, key) in [
+            ("[qc]\nmin_ncc_low = nan\n", "qc.min_ncc_low"),
+            ("[download]\nbackoff_s = inf\n", "download.backoff_s"),
+            ("[flow.farneback]\npoly_sigma = nan\n", "poly_sigma"),
+        ] {
+            let e = parse(text).unwrap_err().to_string();
+            assert!(e.contains(key), "{text}: {e}");
+        }
+        // Every finite in-range value of the defaults and the example passes.
+        assert!(parse(EXAMPLE).is_ok());
     }
 
     #[test]

@@ -283,6 +283,9 @@ pub fn stage_rank(stage: &str) -> u8 {
         "georef" => 4,
         "refine" => 5,
         "qc" => 6,
+        // The products (scene, mosaic, report) reject a frame whose files
+        // they cannot use; a rerun redoes it from the first stage on.
+        "scene" | "mosaic" | "report" => 7,
         _ => 7,
     }
 }

@@ -324,6 +324,7 @@ pub fn match_frames_with(
     let fit_opts = cfg.fit;
     let mut start = model_of(&o);
     let mut extra_dt = 0.0;
+    let mut clock_failed = false;
     if estimate_clock {
         // The clock fit shares one pointing between its frames: it uses the
         // frames whose own pointing (orient/<id>.json) is within 1° of the
@@ -368,17 +369,26 @@ pub fn match_frames_with(
                     fit_clock: true,
                     ..fit_opts
                 },
-            )?;
-            extra_dt = rep.clock_offset_s;
-            let c = ClockOffset {
-                offset_s: used[0].clock_s + rep.clock_offset_s,
-                sigma_s: rep.sigmas.clock_offset_s.unwrap_or(f64::NAN),
-                frames: used.len(),
-                observations: rep.observation_count,
-            };
-            let text = serde_json::to_string_pretty(&c)
-                .map_err(|e| Error::param("clock.json", e.to_string()))?;
-            crate::io::write_bytes_atomic(&clock_path, text.as_bytes())?;
+            );
+            match rep {
+                Ok(rep) if rep.clock_offset_s.is_finite() => {
+                    extra_dt = rep.clock_offset_s;
+                    let c = ClockOffset {
+                        offset_s: used[0].clock_s + rep.clock_offset_s,
+                        sigma_s: rep.sigmas.clock_offset_s.unwrap_or(f64::NAN),
+                        frames: used.len(),
+                        observations: rep.observation_count,
+                    };
+                    let text = serde_json::to_string_pretty(&c)
+                        .map_err(|e| Error::param("clock.json", e.to_string()))?;
+                    crate::io::write_bytes_atomic(&clock_path, text.as_bytes())?;
+                }
+                // The clock offset is an estimate over the whole timelapse:
+                // without it every frame is still fitted at the clock its
+                // render was made with (no clock.json; each frame's status
+                // says `clock_fit_failed`).
+                Ok(_) | Err(_) => clock_failed = true,
+            }
         }
     }
 
@@ -392,7 +402,23 @@ pub fn match_frames_with(
         let mut s = FrameStatus::ok("match")
             .with("matches", w.set.matches.len() as f64)
             .with("inliers", w.set.inlier_count as f64);
-        let (pos, vel) = ctx.state_at(w.g.time_utc, extra_dt)?;
+        if clock_failed {
+            s = s.with("clock_fit_failed", 1.0);
+        }
+        let reject = |s: FrameStatus, why: String| FrameStatus {
+            state: FrameState::Rejected,
+            reason: Some(why),
+            ..s
+        };
+        let (pos, vel) = match ctx.state_at(w.g.time_utc, extra_dt) {
+            Ok(pv) => pv,
+            Err(e) => {
+                let why =
+                    format!("the ISS state at the estimated clock offset {extra_dt:+.3} s: {e}");
+                report(status, f, reject(s, why), &mut progress, "match")?;
+                continue;
+            }
+        };
         let shifted = Matched {
             g: FrameGeometry {
                 position_ecef_m: pos,
@@ -412,10 +438,12 @@ pub fn match_frames_with(
         let fit = fit_frame(ctx, &shifted, &o, &seed, &fit_opts);
         let fit = match fit {
             Ok(r) => {
-                FrameCamera::save(
-                    &frame_camera_record(&id, &shifted, &r)?,
-                    &exp.camera_json(&f.id),
-                )?;
+                let saved = frame_camera_record(&id, &shifted, &r)
+                    .and_then(|c| c.save(&exp.camera_json(&f.id)));
+                if let Err(e) = saved {
+                    report(status, f, reject(s, e.to_string()), &mut progress, "match")?;
+                    continue;
+                }
                 s = s
                     .with("fit_rms_px", r.rms_px)
                     .with("fit_inliers", r.inlier_count as f64);
@@ -494,19 +522,38 @@ pub fn match_frames_with(
     }
     if cfg.gcp.mode == GcpMode::Grid && !grid_sets.is_empty() {
         let sets: Vec<GcpSet> = grid_sets.iter().map(|(_, s, _)| s.clone()).collect();
-        let (filtered, _stats) = crate::gcp::filter_timelapse(&sets, &cfg.gcp_filter)?;
+        let filtered = match crate::gcp::filter_timelapse(&sets, &cfg.gcp_filter) {
+            Ok((filtered, _stats)) => filtered,
+            Err(e) => {
+                // The filters judge every track across the timelapse: no
+                // frame of it has filtered GCPs.
+                for (frame, _, s) in grid_sets {
+                    let s = FrameStatus {
+                        state: FrameState::Rejected,
+                        reason: Some(format!(
+                            "GCP filters over the timelapse ([gcp_filter]): {e}"
+                        )),
+                        ..s
+                    };
+                    report(status, &frames[frame], s, &mut progress, "match")?;
+                }
+                return Ok(());
+            }
+        };
         for ((frame, _, s), set) in grid_sets.into_iter().zip(filtered) {
             let f = &frames[frame];
             let w = work.iter().find(|w| w.frame == frame);
-            if let Some(w) = w {
+            let csv = w.map_or(Ok(()), |w| {
                 crate::gcp::matches_csv::write_matches_csv(
                     &exp.matches_csv(&f.id),
                     &w.set.matches,
                     Some(&set.model),
                     Some(&set.match_used),
-                )?;
-            }
-            let s = match write_points(&exp.points(&f.id), &set.gcps, cfg.georef.lambda) {
+                )
+            });
+            let s = match csv
+                .and_then(|()| write_points(&exp.points(&f.id), &set.gcps, cfg.georef.lambda))
+            {
                 Ok(n) => s.with("gcps", n as f64),
                 Err(e) => FrameStatus {
                     state: FrameState::Rejected,

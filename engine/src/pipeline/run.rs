@@ -249,46 +249,164 @@ pub fn run_with(
             say(progress, done / total, "qc")?;
             super::qc::assess(&ctx, &frames, &mut status)?;
         }
-        // The products of the whole timelapse come from its whole status.
-        let whole = StatusFile::load(&status_path)?;
-        say(progress, done / total, "mosaic")?;
-        optional(crate::export::mosaic::write_mosaic(
-            &ctx.exp,
-            &all_frames,
-            &whole,
-        ))?;
-        say(progress, done / total, "scene")?;
-        optional(crate::export::scene::write_scene(&ctx, &all_frames, &whole))?;
-        say(progress, done / total, "report")?;
-        crate::report::write_report(&ctx.exp, &all_frames, &whole)?;
+        // The products of the whole timelapse come from its whole status
+        // (other shards' frames included).
+        say(progress, done / total, "mosaic, scene, report")?;
+        let mut whole = StatusFile::open(&status_path)?;
+        write_products(&ctx, &all_frames, &mut whole)?;
         say(progress, 1.0, "done")?;
         Ok(())
     })();
     result?;
-    let mut s = RunSummary {
-        frames: frames.len(),
-        ok: 0,
-        low_confidence: 0,
-        rejected: 0,
-        missing: 0,
-    };
-    for f in &frames {
-        match status.frames.get(&f.id.to_string()).map(|s| s.state) {
-            Some(FrameState::Ok) | None => s.ok += 1,
-            Some(FrameState::LowConfidence) => s.low_confidence += 1,
-            Some(FrameState::Rejected) => s.rejected += 1,
-            Some(FrameState::Missing) => s.missing += 1,
-        }
-    }
-    Ok(s)
+    // What the stages and the products recorded for the frames of this run.
+    let status = StatusFile::load(&status_path)?;
+    Ok(RunSummary::of(&status, &frames))
 }
 
-/// A product that may have nothing to be made from (no accepted frame, no
-/// camera): `NoData` is not an error of the run.
-fn optional<T>(r: Result<T>) -> Result<()> {
-    match r {
-        Ok(_) | Err(Error::NoData { .. }) => Ok(()),
-        Err(e) => Err(e),
+impl RunSummary {
+    /// The counts of `frames` in `status` (a frame without a record counts
+    /// as ok, as before any stage judged it).
+    pub fn of(status: &StatusFile, frames: &[super::layout::Frame]) -> RunSummary {
+        let mut s = RunSummary {
+            frames: frames.len(),
+            ok: 0,
+            low_confidence: 0,
+            rejected: 0,
+            missing: 0,
+        };
+        for f in frames {
+            match status.frames.get(&f.id.to_string()).map(|s| s.state) {
+                Some(FrameState::Ok) | None => s.ok += 1,
+                Some(FrameState::LowConfidence) => s.low_confidence += 1,
+                Some(FrameState::Rejected) => s.rejected += 1,
+                Some(FrameState::Missing) => s.missing += 1,
+            }
+        }
+        s
+    }
+
+    /// Frames georeferenced: ok or low-confidence.
+    pub fn georeferenced(&self) -> usize {
+        self.ok + self.low_confidence
+    }
+
+    /// "N of M frames georeferenced (k low confidence, r rejected, m missing)".
+    pub fn line(&self) -> String {
+        format!(
+            "{} of {} frames georeferenced ({} low confidence, {} rejected, {} missing)",
+            self.georeferenced(),
+            self.frames,
+            self.low_confidence,
+            self.rejected,
+            self.missing
+        )
+    }
+}
+
+/// What [`write_products`] made.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Products {
+    /// None when no frame was accepted (see `notes`).
+    pub mosaic: Option<crate::export::mosaic::MosaicSummary>,
+    /// None when no frame has a usable camera (see `notes`).
+    pub scene: Option<crate::export::scene::SceneSummary>,
+    pub report: Option<crate::report::ReportSummary>,
+    /// Products not made, with why (nothing to make them from): ("scene"
+    /// or "mosaic", the message).
+    pub notes: Vec<(&'static str, String)>,
+    /// Frames these steps rejected, with the reason recorded in `status`.
+    pub rejected: Vec<(String, String)>,
+}
+
+/// Mark a frame that was ok or low-confidence (or had no record) rejected
+/// by `stage` with `reason`; a frame already rejected or missing keeps its
+/// record (its reason says why it failed first). Returns whether it changed.
+fn reject_frame(
+    status: &mut StatusFile,
+    frames: &[super::layout::Frame],
+    id: &str,
+    stage: &str,
+    reason: &str,
+) -> Result<bool> {
+    let Some(f) = frames.iter().find(|f| f.id.to_string() == id) else {
+        return Ok(false);
+    };
+    let mut s = match status.frames.get(id) {
+        Some(s) if !matches!(s.state, FrameState::Ok | FrameState::LowConfidence) => {
+            return Ok(false);
+        }
+        Some(s) => s.clone(),
+        None => super::layout::FrameStatus::ok(stage),
+    };
+    s.state = FrameState::Rejected;
+    s.stage = stage.into();
+    s.reason = Some(reason.to_string());
+    s.metrics.remove("skipped");
+    status.set(&f.id, s)?;
+    Ok(true)
+}
+
+/// The products of a timelapse from `status` (the whole timelapse's, opened
+/// for saving): `scene/scene.json`, `geo/mosaic.vrt` (and its COG) and
+/// `report/index.html`. A frame whose files one of them cannot use (a
+/// camera that is not a rotation, a rectified raster GDAL cannot open, an
+/// unreadable camera or `.points` file) is left out of it and recorded
+/// `rejected` (stages "scene", "mosaic", "report") with the reason; the
+/// products are then made again so that all of them agree with
+/// `status.json`. A product with nothing to make it from is a note. Errors
+/// are what concerns the whole timelapse: a product that cannot be written.
+pub fn write_products(
+    ctx: &Context,
+    frames: &[super::layout::Frame],
+    status: &mut StatusFile,
+) -> Result<Products> {
+    // Each pass rejects only frames that were accepted, so the second pass
+    // rejects none and its products agree with the final status.
+    let mut rejected = Vec::new();
+    let mut pass = 0;
+    loop {
+        pass += 1;
+        let mut p = Products::default();
+        let mut changed = false;
+        match crate::export::scene::write_scene(ctx, frames, status) {
+            Ok(sc) => {
+                for (id, why) in &sc.skipped {
+                    if reject_frame(status, frames, id, "scene", why)? {
+                        rejected.push((id.clone(), why.clone()));
+                        changed = true;
+                    }
+                }
+                p.scene = Some(sc);
+            }
+            Err(Error::NoData { message }) => p.notes.push(("scene", message)),
+            Err(e) => return Err(e),
+        }
+        match crate::export::mosaic::write_mosaic(&ctx.exp, frames, status) {
+            Ok(m) => {
+                for (id, why) in &m.failed {
+                    if reject_frame(status, frames, id, "mosaic", why)? {
+                        rejected.push((id.clone(), why.clone()));
+                        changed = true;
+                    }
+                }
+                p.mosaic = Some(m);
+            }
+            Err(Error::NoData { message }) => p.notes.push(("mosaic", message)),
+            Err(e) => return Err(e),
+        }
+        let r = crate::report::write_report(&ctx.exp, frames, status)?;
+        for (id, why) in &r.rejected {
+            if reject_frame(status, frames, id, "report", why)? {
+                rejected.push((id.clone(), why.clone()));
+                changed = true;
+            }
+        }
+        p.report = Some(r);
+        // A third pass would only follow files changing under the run.
+        if !changed || pass == 3 {
+            p.rejected = rejected;
+            return Ok(p);
+        }
     }
 }
 

@@ -39,6 +39,22 @@ pub struct FrameRow {
     pub residuals_px: Vec<f64>,
     /// Thumbnail path relative to `report/`.
     pub thumb: Option<String>,
+    /// The frame's files that are present but could not be read (camera,
+    /// `.points`): [`write_report`] rejects the frame with them.
+    pub problems: Vec<String>,
+    /// What else could not be shown (a thumbnail), printed after the reason.
+    pub notes: Vec<String>,
+}
+
+/// What [`write_report`] wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReportSummary {
+    /// `report/index.html`.
+    pub index: PathBuf,
+    /// Frames that were ok or low-confidence and whose files could not be
+    /// read by the report: (ID, reason naming the file). The report shows
+    /// them rejected; the pipeline records that in `status.json`.
+    pub rejected: Vec<(String, String)>,
 }
 
 /// (lat, lon) in degrees of every row of a `track.csv` (columns found by
@@ -120,9 +136,11 @@ fn write_thumbnail(src: &Path, dst: &Path, width: u32) -> Result<()> {
     })
 }
 
-/// Gather what the report shows of each frame (files that are absent leave
-/// their parts empty; files that are present but unreadable are errors).
-/// Thumbnails are written into `report_dir/thumbs/`.
+/// Gather what the report shows of each frame. Files that are absent leave
+/// their parts empty; a camera or `.points` file that is present but
+/// unreadable is one of the row's [`FrameRow::problems`], a comparison PNG
+/// that cannot be made into a thumbnail one of its notes; the other frames
+/// go on. Thumbnails are written into `report_dir/thumbs/`.
 pub fn collect_rows(
     exp: &Experiment,
     frames: &[Frame],
@@ -137,14 +155,25 @@ pub fn collect_rows(
         let cam = [exp.camera_json(&f.id), exp.sim_camera_json(&f.id)]
             .into_iter()
             .find(|p| p.exists());
-        let time_utc = match cam {
-            Some(p) => Some(FrameCamera::load(&p)?.time_utc),
+        let (mut problems, mut notes) = (Vec::new(), Vec::new());
+        let time_utc = match cam.map(|p| FrameCamera::load(&p)) {
+            Some(Ok(c)) => Some(c.time_utc),
+            Some(Err(e)) => {
+                problems.push(e.to_string());
+                None
+            }
             None => None,
         };
         let points = exp.points(&f.id);
         let (mut footprint_deg, mut residuals_px) = (Vec::new(), Vec::new());
-        if points.exists() {
-            let pf = crate::gcp::read_points(&points)?;
+        let pf = if points.exists() {
+            crate::gcp::read_points(&points)
+                .map_err(|e| problems.push(e.to_string()))
+                .ok()
+        } else {
+            None
+        };
+        if let Some(pf) = pf {
             let enabled: Vec<_> = pf.rows.iter().filter(|r| r.enable).collect();
             if let Some(first) = enabled.first() {
                 let c = first.map_x;
@@ -165,9 +194,13 @@ pub fn collect_rows(
             let src = exp.geo_dir().join(format!("{id}{suffix}"));
             if src.exists() {
                 let rel = format!("thumbs/{id}_{tag}.png");
-                write_thumbnail(&src, &report_dir.join(&rel), thumb_px)?;
-                thumb = Some(rel);
-                break;
+                match write_thumbnail(&src, &report_dir.join(&rel), thumb_px) {
+                    Ok(()) => {
+                        thumb = Some(rel);
+                        break;
+                    }
+                    Err(e) => notes.push(format!("no thumbnail: {e}")),
+                }
             }
         }
         rows.push(FrameRow {
@@ -181,6 +214,8 @@ pub fn collect_rows(
             footprint_deg,
             residuals_px,
             thumb,
+            problems,
+            notes,
         });
     }
     Ok(rows)
@@ -323,7 +358,14 @@ pub fn render_html(title: &str, rows: &[FrameRow], figures: &[&str], notes: &[St
             id = escape(&r.id),
             state = state_label(r.state),
             stage = escape(&r.stage),
-            reason = escape(r.reason.as_deref().unwrap_or("")),
+            reason = escape(
+                &r.reason
+                    .iter()
+                    .cloned()
+                    .chain(r.notes.iter().map(|n| format!("(report: {n})")))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            ),
             gcps = cell(&r.metrics, "gcps", 0),
             inl = cell(&r.metrics, "inliers", 0),
             fit = cell(&r.metrics, "fit_rms_px", 2),
@@ -339,15 +381,41 @@ pub fn render_html(title: &str, rows: &[FrameRow], figures: &[&str], notes: &[St
 }
 
 /// Write `report/index.html` (and its thumbnails and figures) for an
-/// experiment from the files that exist and `status`. Returns the path of
-/// `index.html`.
-pub fn write_report(exp: &Experiment, frames: &[Frame], status: &StatusFile) -> Result<PathBuf> {
+/// experiment from the files that exist and `status`. A frame that was ok
+/// or low-confidence and whose camera or `.points` file cannot be read is
+/// shown rejected and returned in [`ReportSummary::rejected`] (the caller
+/// records it); an unreadable `track.csv` is a note on the page. Errors are
+/// what concerns the whole report: its folder or files cannot be written.
+pub fn write_report(
+    exp: &Experiment,
+    frames: &[Frame],
+    status: &StatusFile,
+) -> Result<ReportSummary> {
     let dir = exp.root.join("report");
     std::fs::create_dir_all(dir.join("plots")).map_err(|e| Error::io(&dir, e))?;
-    let rows = collect_rows(exp, frames, status, &dir)?;
+    let mut rows = collect_rows(exp, frames, status, &dir)?;
+    let mut rejected = Vec::new();
+    for r in rows.iter_mut().filter(|r| !r.problems.is_empty()) {
+        let why = format!("report: {}", r.problems.join("; "));
+        if matches!(
+            r.state,
+            Some(FrameState::Ok | FrameState::LowConfidence) | None
+        ) {
+            r.state = Some(FrameState::Rejected);
+            r.stage = "report".into();
+            r.reason = Some(why.clone());
+            rejected.push((r.id.clone(), why));
+        } else {
+            r.notes.push(why);
+        }
+    }
+    let mut notes = Vec::new();
     let track_path = exp.track_csv();
     let track = if track_path.exists() {
-        read_track_csv(&track_path)?
+        read_track_csv(&track_path).unwrap_or_else(|e| {
+            notes.push(format!("No ground track on the map: {e}"));
+            Vec::new()
+        })
     } else {
         Vec::new()
     };
@@ -355,7 +423,6 @@ pub fn write_report(exp: &Experiment, frames: &[Frame], status: &StatusFile) -> 
     for (rel, svg) in &figs {
         crate::io::write_bytes_atomic(&dir.join(rel), svg.as_bytes())?;
     }
-    let mut notes = Vec::new();
     let geo = exp.geo_dir();
     for (name, what) in [
         ("mosaic.vrt", "GDAL mosaic of the accepted frames"),
@@ -381,7 +448,7 @@ pub fn write_report(exp: &Experiment, frames: &[Frame], status: &StatusFile) -> 
     let html = render_html(&title, &rows, &fig_paths, &notes);
     let index = dir.join("index.html");
     crate::io::write_bytes_atomic(&index, html.as_bytes())?;
-    Ok(index)
+    Ok(ReportSummary { index, rejected })
 }
 
 #[cfg(test)]

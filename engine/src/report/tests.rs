@@ -121,7 +121,7 @@ fn links(html: &str) -> Vec<String> {
 fn report_table_links_and_figures() {
     let dir = tempfile::tempdir().unwrap();
     let (exp, frames, status) = fixture(dir.path());
-    let index = write_report(&exp, &frames, &status).unwrap();
+    let index = write_report(&exp, &frames, &status).unwrap().index;
     let html = std::fs::read_to_string(&index).unwrap();
     // Every frame has a row, with its state class; the reason is escaped.
     for id in [
@@ -158,6 +158,46 @@ fn report_table_links_and_figures() {
         let n = e.unwrap().file_name().to_string_lossy().into_owned();
         assert!(!n.contains(".tmp"), "{n}");
     }
+}
+
+#[test]
+fn unreadable_frame_files_reject_that_frame_and_the_report_is_still_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let (exp, frames, status) = fixture(dir.path());
+    let gcps = dir.path().join("gcps");
+    // Frame 2 (low confidence): its camera is not JSON. Frame 4 (already
+    // rejected): its .points file is truncated. Frame 1 (ok): its
+    // comparison PNG is not a PNG. The track is garbage.
+    let cam2 = gcps.join("ISS999-E-000002_camera.json");
+    std::fs::write(&cam2, "{ not json").unwrap();
+    std::fs::write(gcps.join("ISS999-E-000004.points"), "mapX,mapY\n1,x\n").unwrap();
+    std::fs::write(
+        dir.path().join("geo").join("ISS999-E-000001_compare.png"),
+        b"nope",
+    )
+    .unwrap();
+    std::fs::write(dir.path().join("track.csv"), "no,header\n").unwrap();
+    let r = write_report(&exp, &frames, &status).unwrap();
+    assert_eq!(r.rejected.len(), 1, "{:?}", r.rejected);
+    assert_eq!(r.rejected[0].0, "ISS999-E-000002");
+    assert!(
+        r.rejected[0].1.contains("ISS999-E-000002_camera.json"),
+        "{:?}",
+        r.rejected
+    );
+    let html = std::fs::read_to_string(&r.index).unwrap();
+    assert!(
+        html.contains("0 low confidence") && html.contains("2 rejected"),
+        "summary"
+    );
+    assert!(
+        html.contains("ISS999-E-000004.points"),
+        "the note on frame 4"
+    );
+    assert!(html.contains("no thumbnail") && html.contains("ISS999-E-000001_compare.png"));
+    assert!(html.contains("No ground track on the map") && html.contains("track.csv"));
+    // Frame 1 keeps its row and state.
+    assert!(html.contains("state ok\">ok"), "frame 1 still ok");
 }
 
 #[test]
@@ -203,7 +243,7 @@ fn report_renders_in_chromium() {
     };
     let dir = tempfile::tempdir().unwrap();
     let (exp, frames, status) = fixture(dir.path());
-    let index = write_report(&exp, &frames, &status).unwrap();
+    let index = write_report(&exp, &frames, &status).unwrap().index;
     let shot = dir.path().join("shot.png");
     let profile = dir.path().join("profile");
     let mut child = std::process::Command::new(bin)

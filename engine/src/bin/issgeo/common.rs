@@ -21,7 +21,8 @@ pub struct OrbitArgs {
     #[arg(long = "tle", num_args = 1..)]
     pub tle: Vec<PathBuf>,
     /// Largest allowed gap between the photo time and the TLE epoch, days.
-    #[arg(long, default_value_t = issgeo::orbit::DEFAULT_MAX_GAP_DAYS)]
+    #[arg(long, default_value_t = issgeo::orbit::DEFAULT_MAX_GAP_DAYS,
+          value_parser = finite_above(0.0, 36_500.0))]
     pub max_gap_days: f64,
     /// Accept any gap (it is still reported).
     #[arg(long)]
@@ -68,14 +69,18 @@ impl OrbitArgs {
 
 #[derive(clap::Args, Clone, Debug, Default)]
 pub struct OffsetArgs {
-    /// Clock offset added to the photo time, seconds.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    /// Clock offset added to the photo time, seconds (at most a year of
+    /// the three together).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
+          value_parser = finite_in(-31_622_400.0, 31_622_400.0))]
     pub offset_s: f64,
     /// Clock offset, minutes.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
+          value_parser = finite_in(-527_040.0, 527_040.0))]
     pub offset_min: f64,
     /// Clock offset, hours.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
+          value_parser = finite_in(-8_784.0, 8_784.0))]
     pub offset_h: f64,
 }
 
@@ -86,6 +91,39 @@ impl OffsetArgs {
             minutes: self.offset_min,
             hours: self.offset_h,
         }
+    }
+}
+
+/// A clap value parser: a finite number in `[lo, hi]` (clap's error then
+/// names the flag; `nan` and `inf` parse as f64 and are refused here).
+pub fn finite_in(
+    lo: f64,
+    hi: f64,
+) -> impl Fn(&str) -> std::result::Result<f64, String> + Clone + Send + Sync + 'static {
+    move |s: &str| number_in(s, lo, hi, true)
+}
+
+/// [`finite_in`] with an open lower end: a finite number in `(lo, hi]`.
+pub fn finite_above(
+    lo: f64,
+    hi: f64,
+) -> impl Fn(&str) -> std::result::Result<f64, String> + Clone + Send + Sync + 'static {
+    move |s: &str| number_in(s, lo, hi, false)
+}
+
+fn number_in(s: &str, lo: f64, hi: f64, lo_closed: bool) -> std::result::Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{s}' is not a number"))?;
+    let above = if lo_closed { v >= lo } else { v > lo };
+    if v.is_finite() && above && v <= hi {
+        Ok(v)
+    } else {
+        let open = if lo_closed { '[' } else { '(' };
+        Err(format!(
+            "{v} is outside {open}{lo}, {hi}] (finite numbers only)"
+        ))
     }
 }
 

@@ -186,8 +186,13 @@ pub fn summary(status: &StatusFile, frames: &[Frame]) {
 }
 
 /// `issgeo run EXP`: every stage in order, with a progress bar on a
-/// terminal (one line per stage otherwise), then a status line per frame.
-pub fn run_all(a: &ExpArgs) -> Result<()> {
+/// terminal (one line per stage otherwise), then a status line per frame
+/// and "N of M frames georeferenced (…)". Exit status 0 when at least one
+/// frame was georeferenced (ok or low confidence), 2 when none was (the
+/// run itself went through: status.json says why for each frame); an error
+/// of the whole timelapse (exp.toml, TLEs, no photo, cancel) is an `Err`
+/// (exit status 1, as every command).
+pub fn run_all(a: &ExpArgs) -> Result<std::process::ExitCode> {
     let opts = run::RunOptions {
         force: a.force,
         frames: a
@@ -235,12 +240,16 @@ pub fn run_all(a: &ExpArgs) -> Result<()> {
         }
     }
     println!(
-        "frames          {} ok, {} low-confidence, {} rejected, {} missing, in {:.1} s (status.json)",
-        s.ok,
-        s.low_confidence,
-        s.rejected,
-        s.missing,
+        "frames          {} in {:.1} s (status.json, report/index.html)",
+        s.line(),
         t.elapsed().as_secs_f64()
     );
-    Ok(())
+    if s.georeferenced() == 0 {
+        eprintln!(
+            "issgeo: no frame could be georeferenced ({}); status.json gives each frame's reason",
+            s.line()
+        );
+        return Ok(std::process::ExitCode::from(2));
+    }
+    Ok(std::process::ExitCode::SUCCESS)
 }

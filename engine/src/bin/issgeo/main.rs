@@ -98,7 +98,10 @@ fn main() -> std::process::ExitCode {
         Command::Match(a) => match_cmd::run(a, cli.jobs.unwrap_or(0)),
         Command::Georef(a) => exp::georef(&a),
         Command::Refine(a) => refine::run(&a),
-        Command::Run(a) => exp::run_all(&a),
+        Command::Run(a) => match exp::run_all(&a) {
+            Ok(code) => return code,
+            Err(e) => Err(e),
+        },
         Command::Report(a) => report::run(&a),
     };
     match result {

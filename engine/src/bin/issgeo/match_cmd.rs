@@ -36,7 +36,7 @@ pub struct MatchArgs {
     #[arg(long, default_value_t = 1024)]
     pub max_keypoints: usize,
     /// RANSAC threshold, pixels of the render.
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, default_value_t = 3.0, value_parser = crate::common::finite_above(0.0, 1000.0))]
     pub ransac_px: f64,
 }
 

@@ -60,15 +60,25 @@ fn parse_range(s: &str, what: &str) -> Result<AngleRange> {
     if v.len() != 3 {
         bail!("--{what} '{s}': expected MIN:MAX:STEP in degrees");
     }
-    let f = |x: &str| {
-        x.trim()
+    let f = |x: &str, lo: f64, hi: f64| {
+        let v = x
+            .trim()
             .parse::<f64>()
-            .with_context(|| format!("--{what} '{s}': '{x}' is not a number"))
+            .with_context(|| format!("--{what} '{s}': '{x}' is not a number"))?;
+        if !(v.is_finite() && v >= lo && v <= hi) {
+            bail!("--{what} '{s}': {v} is outside [{lo}, {hi}] degrees");
+        }
+        Ok(v)
     };
+    let step = f(v[2], 0.0, 360.0)?;
+    if step <= 0.0 {
+        bail!("--{what} '{s}': the step {step} must be > 0 degrees");
+    }
+    let lim = if what == "pitch" { 90.0 } else { 360.0 };
     Ok(AngleRange {
-        min_deg: f(v[0])?,
-        max_deg: f(v[1])?,
-        step_deg: f(v[2])?,
+        min_deg: f(v[0], -lim, lim)?,
+        max_deg: f(v[1], -lim, lim)?,
+        step_deg: step,
     })
 }
 

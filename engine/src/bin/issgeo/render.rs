@@ -7,7 +7,10 @@ use issgeo::camera::{Camera, Intrinsics, OrientationMode, Pointing, exif, sensor
 use issgeo::render::{RenderOptions, render};
 use issgeo::texture::Texture;
 
-use crate::common::{OffsetArgs, OrbitArgs, bundled, parse_sensor_mm, parse_size, parse_time};
+use crate::common::{
+    OffsetArgs, OrbitArgs, bundled, finite_above, finite_in, parse_sensor_mm, parse_size,
+    parse_time,
+};
 
 #[derive(clap::Args)]
 pub struct RenderArgs {
@@ -18,7 +21,7 @@ pub struct RenderArgs {
     #[arg(long, requires_all = ["focal", "size"])]
     pub time: Option<String>,
     /// Focal length, mm, when no photo is given.
-    #[arg(long)]
+    #[arg(long, value_parser = finite_above(0.0, 10_000.0))]
     pub focal: Option<f64>,
     /// Image size WIDTHxHEIGHT, px, when no photo is given.
     #[arg(long)]
@@ -27,22 +30,26 @@ pub struct RenderArgs {
     #[arg(long)]
     pub sensor: Option<String>,
     /// Scale the output size (e.g. 0.5 renders at half the photo's size).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = finite_above(0.0, 4.0))]
     pub scale: f64,
     /// Yaw, degrees (about Up; positive turns north towards west).
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
+          value_parser = finite_in(-360.0, 360.0))]
     pub yaw: f64,
     /// Pitch (off-nadir angle), degrees.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
+          value_parser = finite_in(-90.0, 90.0))]
     pub pitch: f64,
     /// Roll about the view axis, degrees.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
+          value_parser = finite_in(-360.0, 360.0))]
     pub roll: f64,
     /// Orientation mode: north or forward.
     #[arg(long, default_value = "north")]
     pub mode: String,
     /// Radial distortion k1 of the lens (0 = pinhole).
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
+          value_parser = finite_in(-1.0, 1.0))]
     pub k1: f64,
     /// Night-lights texture (equirectangular; JPEG/PNG/EXR/GeoTIFF). Default: the bundled one.
     #[arg(long)]
@@ -51,8 +58,8 @@ pub struct RenderArgs {
     #[arg(long)]
     pub dem: Option<PathBuf>,
     /// Linear exposure gain.
-    #[arg(long, default_value_t = 1.0)]
-    pub exposure: f32,
+    #[arg(long, default_value_t = 1.0, value_parser = finite_above(0.0, 1e6))]
+    pub exposure: f64,
     /// PNG bit depth: 8 or 16.
     #[arg(long, default_value_t = 8)]
     pub bits: u8,
@@ -140,7 +147,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
         &texture,
         terrain.as_ref(),
         &RenderOptions {
-            exposure: a.exposure,
+            exposure: a.exposure as f32,
         },
     )?;
     let elapsed = started.elapsed();

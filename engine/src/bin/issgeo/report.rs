@@ -2,7 +2,6 @@
 //! report from whatever the earlier stages left in the experiment folder.
 
 use anyhow::Result;
-use issgeo::Error;
 use issgeo::pipeline::{qc, stages};
 
 use crate::exp::{ExpArgs, open, print_status, summary};
@@ -14,18 +13,6 @@ pub struct ReportArgs {
     /// Keep status.json as it is (no quality control).
     #[arg(long)]
     pub no_qc: bool,
-}
-
-/// Run a step that may have nothing to work on: `NoData` is a note, not a failure.
-fn optional<T>(what: &str, r: issgeo::Result<T>) -> Result<Option<T>> {
-    match r {
-        Ok(v) => Ok(Some(v)),
-        Err(Error::NoData { message }) => {
-            println!("{what:<15} skipped: {message}");
-            Ok(None)
-        }
-        Err(e) => Err(e.into()),
-    }
 }
 
 pub fn run(a: &ReportArgs) -> Result<()> {
@@ -48,12 +35,17 @@ pub fn run(a: &ReportArgs) -> Result<()> {
             q.assessed, q.ok, q.low_confidence, q.rejected, q.not_assessed
         );
     }
-    summary(&status, &frames);
-    let exp = &ctx.exp;
-    if let Some(m) = optional(
-        "mosaic",
-        issgeo::export::mosaic::write_mosaic(exp, &frames, &status),
-    )? {
+    let all = ctx.exp.frames()?;
+    let mut whole = issgeo::pipeline::StatusFile::open(&ctx.exp.status_json())?;
+    let p = issgeo::pipeline::run::write_products(&ctx, &all, &mut whole)?;
+    for (id, why) in &p.rejected {
+        println!("{id:<20} rejected  {why}");
+    }
+    for (what, why) in &p.notes {
+        println!("{what:<15} skipped: {why}");
+    }
+    summary(&whole, &frames);
+    if let Some(m) = &p.mosaic {
         let (w, s, e, n) = m.bounds_deg;
         println!(
             "mosaic          {} ({} frames, {} left out; lon {w:.3}..{e:.3}, lat {s:.3}..{n:.3} deg)",
@@ -65,13 +57,11 @@ pub fn run(a: &ReportArgs) -> Result<()> {
             println!("cog             {}", c.display());
         }
     }
-    if let Some(p) = optional(
-        "scene",
-        issgeo::export::scene::write_scene(&ctx, &frames, &status),
-    )? {
-        println!("scene           {}", p.display());
+    if let Some(sc) = &p.scene {
+        println!("scene           {}", sc.path.display());
     }
-    let index = issgeo::report::write_report(exp, &frames, &status)?;
-    println!("report          {}", index.display());
+    if let Some(r) = &p.report {
+        println!("report          {}", r.index.display());
+    }
     Ok(())
 }
