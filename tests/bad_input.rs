@@ -743,3 +743,246 @@ fn a_photo_over_max_image_pixels_is_rejected_before_decoding() {
     }
     assert!(!exp.rect().exists());
 }
+
+// ---------------------------------------------------------------------------
+// No frame stops the timelapse: `issgeo run` end to end on small synthetic
+// timelapses with broken frames.
+// ---------------------------------------------------------------------------
+
+/// A 3-frame 640 × 426 synthetic timelapse in `dir/exp` at a fixed
+/// pointing (no search, no clock fit: the test is about the frames).
+fn small_timelapse(dir: &Path, pitch_deg: f64) -> PathBuf {
+    let exp = dir.join("exp");
+    let o = run_issgeo(
+        &["synth", s(&exp), "--frames", "3", "--size", "640x426"],
+        dir,
+    );
+    assert!(o.success, "{}{}", o.stdout, o.stderr);
+    let cfg = std::fs::read_to_string(exp.join("exp.toml")).unwrap();
+    let cfg = cfg.replace("estimate_clock = true", "estimate_clock = false")
+        + &format!(
+            "\n[orientation]\nrefine = false\nyaw_deg = -40.0\npitch_deg = {pitch_deg:?}\nroll_deg = 0.0\n"
+        );
+    std::fs::write(exp.join("exp.toml"), cfg).unwrap();
+    exp
+}
+
+/// A folder where the render of frame `n` goes: no render can be written.
+fn block_render(exp: &Path, n: u32) -> PathBuf {
+    let p = exp.join("sim").join(format!("ISS999-E-00000{n}_sim.png"));
+    std::fs::create_dir_all(&p).unwrap();
+    p
+}
+
+/// (state, stage, reason) of every frame in status.json.
+fn frame_states(exp: &Path) -> std::collections::BTreeMap<String, (String, String, String)> {
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(exp.join("status.json")).unwrap()).unwrap();
+    v["frames"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(id, f)| {
+            let t = |k: &str| f[k].as_str().unwrap_or("").to_string();
+            (id.clone(), (t("state"), t("stage"), t("reason")))
+        })
+        .collect()
+}
+
+#[test]
+fn a_broken_photo_and_an_impossible_render_leave_the_other_frame_georeferenced() {
+    let dir = tempfile::tempdir().unwrap();
+    let exp = small_timelapse(dir.path(), 50.0);
+    // Frame 1's render cannot be written; frame 3's photo is cut in half
+    // after synth. Frame 2, between them, is fine.
+    let blocked = block_render(&exp, 1);
+    let f3 = exp.join("raw/ISS999-E-000003.JPG");
+    let bytes = std::fs::read(&f3).unwrap();
+    std::fs::write(&f3, &bytes[..bytes.len() / 2]).unwrap();
+
+    let o = run_issgeo(&["run", s(&exp)], dir.path());
+    no_panic(&o);
+    no_temp_files(&exp);
+    assert_eq!(o.code, Some(0), "{}\n{}", o.stdout, o.stderr);
+    assert!(
+        o.stdout.contains("1 of 3 frames georeferenced (")
+            && o.stdout.contains("2 rejected, 0 missing)"),
+        "{}",
+        o.stdout
+    );
+    let st = frame_states(&exp);
+    let (state, stage, reason) = &st["ISS999-E-000001"];
+    assert_eq!(
+        (state.as_str(), stage.as_str()),
+        ("rejected", "simulate"),
+        "{reason}"
+    );
+    assert!(reason.contains(&blocked.display().to_string()), "{reason}");
+    let (state, _, reason) = &st["ISS999-E-000003"];
+    assert_eq!(state, "rejected");
+    assert!(
+        reason.contains("ISS999-E-000003.JPG") && reason.contains("truncated"),
+        "{reason}"
+    );
+    assert!(
+        matches!(st["ISS999-E-000002"].0.as_str(), "ok" | "low_confidence"),
+        "{st:?}"
+    );
+    // The products of the timelapse exist and tell the same story.
+    let vrt = std::fs::read_to_string(exp.join("geo/mosaic.vrt")).unwrap();
+    assert!(vrt.contains("ISS999-E-000002_rect.tif"), "{vrt}");
+    assert!(!vrt.contains("ISS999-E-000001_rect.tif"));
+    let html = std::fs::read_to_string(exp.join("report/index.html")).unwrap();
+    assert!(
+        html.contains("truncated") && html.contains("2 rejected"),
+        "report"
+    );
+    assert!(exp.join("scene/scene.json").is_file());
+
+    // A camera that is not a rotation (here: two equal columns) no longer
+    // stops the scene export: the frame is rejected, the rest is written.
+    let cam = exp.join("gcps/ISS999-E-000002_camera.json");
+    let mut c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&cam).unwrap()).unwrap();
+    let r = c["rot_cam_to_ecef"].as_array_mut().unwrap();
+    for k in 0..3 {
+        r[k] = r[k + 3].clone();
+    }
+    std::fs::write(&cam, c.to_string()).unwrap();
+    let o = run_issgeo(&["report", s(&exp), "--no-qc"], dir.path());
+    no_panic(&o);
+    assert!(o.success, "{}\n{}", o.stdout, o.stderr);
+    let (state, stage, reason) = &frame_states(&exp)["ISS999-E-000002"];
+    assert_eq!((state.as_str(), stage.as_str()), ("rejected", "scene"));
+    assert!(
+        reason.contains("ISS999-E-000002_camera.json") && reason.contains("not a rotation"),
+        "{reason}"
+    );
+    // Nothing is accepted any more: no mosaic of it is left behind.
+    assert!(!exp.join("geo/mosaic.vrt").exists());
+    let html = std::fs::read_to_string(exp.join("report/index.html")).unwrap();
+    assert!(
+        html.contains("not a rotation") && html.contains("3 rejected"),
+        "report"
+    );
+}
+
+#[test]
+fn a_timelapse_where_every_frame_fails_exits_2_and_still_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    // Straight down (pitch exactly 0: the pose that once gave a
+    // non-rotation and stopped the scene export), and no render possible.
+    let exp = small_timelapse(dir.path(), 0.0);
+    for n in 1..=3 {
+        block_render(&exp, n);
+    }
+    let o = run_issgeo(&["run", s(&exp)], dir.path());
+    no_panic(&o);
+    no_temp_files(&exp);
+    assert_eq!(o.code, Some(2), "{}\n{}", o.stdout, o.stderr);
+    assert!(
+        o.stderr.contains("no frame could be georeferenced")
+            && o.stderr
+                .contains("0 of 3 frames georeferenced (0 low confidence, 3 rejected, 0 missing)"),
+        "{}",
+        o.stderr
+    );
+    for (id, (state, _, reason)) in frame_states(&exp) {
+        assert_eq!(state, "rejected", "{id}");
+        assert!(reason.contains(&format!("{id}_sim.png")), "{id}: {reason}");
+    }
+    assert!(exp.join("report/index.html").is_file());
+    assert!(!exp.join("geo/mosaic.vrt").exists());
+    // The nadir cameras of the renders are proper rotations in the scene.
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(exp.join("scene/scene.json")).unwrap())
+            .unwrap();
+    let frames = scene["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 3);
+    for f in frames {
+        let r: Vec<Vec<f64>> = (0..3)
+            .map(|i| {
+                (0..3)
+                    .map(|j| f["rot_cam_to_ecef_rows"][i][j].as_f64().unwrap())
+                    .collect()
+            })
+            .collect();
+        for a in 0..3 {
+            for b in 0..3 {
+                let dot: f64 = (0..3).map(|k| r[k][a] * r[k][b]).sum();
+                let want = if a == b { 1.0 } else { 0.0 };
+                assert!((dot - want).abs() < 1e-9, "{f}");
+            }
+        }
+        assert_eq!(f["pitch_deg"].as_f64(), Some(0.0));
+    }
+}
+
+#[test]
+fn non_finite_and_out_of_range_numbers_name_the_key_or_flag_and_the_range() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = dir.path().join("exp.toml");
+    for (text, key, range) in [
+        (
+            "[orientation]\nyaw_deg = nan\npitch_deg = 40.0\nroll_deg = 0.0\n",
+            "orientation.yaw_deg",
+            "[-360, 360]",
+        ),
+        (
+            "[search]\npitch = { min_deg = 0.0, max_deg = 60.0, step_deg = -5.0 }\n",
+            "search.pitch.step_deg",
+            "(0, 360]",
+        ),
+        (
+            "[orbit]\nmax_gap_days = -2.0\n",
+            "orbit.max_gap_days",
+            "(0, 36500]",
+        ),
+        (
+            "[qc]\nmin_ssim_low = inf\n",
+            "qc.min_ssim_low",
+            "not a finite number",
+        ),
+    ] {
+        std::fs::write(&toml, text).unwrap();
+        let o = run_issgeo(&["config", s(&toml)], dir.path());
+        fails_with(&o, &["exp.toml", key, range]);
+    }
+    let ph = photo();
+    for (flag, value, range) in [
+        ("--yaw", "nan", "[-360, 360]"),
+        ("--pitch", "inf", "[-90, 90]"),
+        ("--k1", "-7", "[-1, 1]"),
+        ("--max-gap-days", "-1", "(0, 36500]"),
+        ("--offset-h", "nan", "[-8784, 8784]"),
+        ("--exposure", "0", "(0, 1000000]"),
+    ] {
+        let o = run_issgeo(
+            &[
+                "render",
+                "--photo",
+                s(&ph),
+                flag,
+                value,
+                "--out",
+                s(dir.path()),
+            ],
+            dir.path(),
+        );
+        fails_with(&o, &[flag, range]);
+        assert_eq!(o.code, Some(2), "{flag}: clap's usage error");
+    }
+    let o = run_issgeo(
+        &[
+            "orient",
+            "--photo",
+            s(&ph),
+            "--out",
+            s(dir.path()),
+            "--pitch",
+            "0:nan:5",
+        ],
+        dir.path(),
+    );
+    fails_with(&o, &["--pitch", "[-90, 90]"]);
+}

@@ -174,7 +174,8 @@ pub fn check_rotation(m: DMat3, what: &str) -> crate::Result<()> {
     Err(crate::Error::param(
         what,
         format!(
-            "not a rotation (|RᵀR − I| = {ortho:.2e}, det = {:.6}; a proper rotation has 0 and 1,              within {ROTATION_TOLERANCE:.0e})",
+            "not a rotation (|RᵀR − I| = {ortho:.2e}, det = {:.6}; a proper rotation has 0 and \
+             1, within {ROTATION_TOLERANCE:.0e})",
             m.determinant()
         ),
     ))

@@ -266,6 +266,23 @@ pub fn reference_path(ctx: &Context) -> PathBuf {
         .unwrap_or_else(|| ctx.texture_path.clone())
 }
 
+/// [`reference_path`], or an error naming it when it is not a file (every
+/// frame's refinement would fail: a problem of the whole timelapse, which
+/// `run` reports before the first stage).
+pub fn existing_reference(ctx: &Context) -> Result<PathBuf> {
+    let reference = reference_path(ctx);
+    if !reference.is_file() {
+        return Err(Error::io(
+            &reference,
+            std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "the refinement's reference raster ([viirs] reference) is missing",
+            ),
+        ));
+    }
+    Ok(reference)
+}
+
 /// The georeferencing options of `[georef]` and `[limits]` (as the first
 /// pass uses them).
 pub fn georef_options(cfg: &super::config::ExperimentConfig) -> crate::georef::GeorefOptions {
@@ -498,16 +515,7 @@ pub fn refine(
     }
     cfg.flow.validate()?;
     cfg.viirs.validate()?;
-    let reference = reference_path(ctx);
-    if !reference.is_file() {
-        return Err(Error::io(
-            &reference,
-            std::io::Error::new(
-                std::io::ErrorKind::NotFound,
-                "the refinement's reference raster ([viirs] reference) is missing",
-            ),
-        ));
-    }
+    let reference = existing_reference(ctx)?;
     for d in [exp.root.join("viirs"), exp.root.join("flow"), geo2_dir(exp)] {
         std::fs::create_dir_all(&d).map_err(|e| Error::io(&d, e))?;
     }

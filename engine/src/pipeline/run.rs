@@ -134,6 +134,10 @@ pub fn run_with(
     let status_path = exp.status_json();
     let mut status = StatusFile::open(&status_path)?;
     let ctx = Context::new(exp)?;
+    if ctx.exp.config.flow.enabled {
+        // Found missing only after hours of matching otherwise.
+        super::refine::existing_reference(&ctx)?;
+    }
     stages::mark_missing(&mut status, &frames)?;
     let estimate = ctx.exp.config.time.estimate_clock;
     let clock_path = ctx.exp.clock_json();
@@ -346,6 +350,14 @@ fn reject_frame(
     Ok(true)
 }
 
+/// Remove `path` if it exists.
+fn remove_stale(path: &Path) -> Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(Error::io(path, e)),
+        _ => Ok(()),
+    }
+}
+
 /// The products of a timelapse from `status` (the whole timelapse's, opened
 /// for saving): `scene/scene.json`, `geo/mosaic.vrt` (and its COG) and
 /// `report/index.html`. A frame whose files one of them cannot use (a
@@ -353,8 +365,10 @@ fn reject_frame(
 /// unreadable camera or `.points` file) is left out of it and recorded
 /// `rejected` (stages "scene", "mosaic", "report") with the reason; the
 /// products are then made again so that all of them agree with
-/// `status.json`. A product with nothing to make it from is a note. Errors
-/// are what concerns the whole timelapse: a product that cannot be written.
+/// `status.json`. A product with nothing to make it from is a note, and its
+/// file from an earlier run is removed (it would show frames no longer
+/// accepted). Errors are what concerns the whole timelapse: a product that
+/// cannot be written.
 pub fn write_products(
     ctx: &Context,
     frames: &[super::layout::Frame],
@@ -378,7 +392,11 @@ pub fn write_products(
                 }
                 p.scene = Some(sc);
             }
-            Err(Error::NoData { message }) => p.notes.push(("scene", message)),
+            Err(Error::NoData { message }) => {
+                // A scene of earlier cameras would contradict status.json.
+                remove_stale(&ctx.exp.root.join("scene").join("scene.json"))?;
+                p.notes.push(("scene", message));
+            }
             Err(e) => return Err(e),
         }
         match crate::export::mosaic::write_mosaic(&ctx.exp, frames, status) {
@@ -391,7 +409,14 @@ pub fn write_products(
                 }
                 p.mosaic = Some(m);
             }
-            Err(Error::NoData { message }) => p.notes.push(("mosaic", message)),
+            Err(Error::NoData { message }) => {
+                // A mosaic of frames no longer accepted would contradict
+                // status.json (and the report would link it).
+                for name in ["mosaic.vrt", "mosaic_cog.tif"] {
+                    remove_stale(&ctx.exp.geo_dir().join(name))?;
+                }
+                p.notes.push(("mosaic", message));
+            }
             Err(e) => return Err(e),
         }
         let r = crate::report::write_report(&ctx.exp, frames, status)?;

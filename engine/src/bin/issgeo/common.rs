@@ -21,8 +21,12 @@ pub struct OrbitArgs {
     #[arg(long = "tle", num_args = 1..)]
     pub tle: Vec<PathBuf>,
     /// Largest allowed gap between the photo time and the TLE epoch, days.
-    #[arg(long, default_value_t = issgeo::orbit::DEFAULT_MAX_GAP_DAYS,
-          value_parser = finite_above(0.0, 36_500.0))]
+    #[arg(
+        long,
+        allow_hyphen_values = true,
+        default_value_t = issgeo::orbit::DEFAULT_MAX_GAP_DAYS,
+        value_parser = finite_above(0.0, 36_500.0),
+    )]
     pub max_gap_days: f64,
     /// Accept any gap (it is still reported).
     #[arg(long)]
@@ -71,16 +75,28 @@ impl OrbitArgs {
 pub struct OffsetArgs {
     /// Clock offset added to the photo time, seconds (at most a year of
     /// the three together).
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
-          value_parser = finite_in(-31_622_400.0, 31_622_400.0))]
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        allow_hyphen_values = true,
+        value_parser = finite_in(-31_622_400.0, 31_622_400.0),
+    )]
     pub offset_s: f64,
     /// Clock offset, minutes.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
-          value_parser = finite_in(-527_040.0, 527_040.0))]
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        allow_hyphen_values = true,
+        value_parser = finite_in(-527_040.0, 527_040.0),
+    )]
     pub offset_min: f64,
     /// Clock offset, hours.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
-          value_parser = finite_in(-8_784.0, 8_784.0))]
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        allow_hyphen_values = true,
+        value_parser = finite_in(-8_784.0, 8_784.0),
+    )]
     pub offset_h: f64,
 }
 

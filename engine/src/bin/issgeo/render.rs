@@ -33,23 +33,39 @@ pub struct RenderArgs {
     #[arg(long, default_value_t = 1.0, value_parser = finite_above(0.0, 4.0))]
     pub scale: f64,
     /// Yaw, degrees (about Up; positive turns north towards west).
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
-          value_parser = finite_in(-360.0, 360.0))]
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        allow_hyphen_values = true,
+        value_parser = finite_in(-360.0, 360.0),
+    )]
     pub yaw: f64,
     /// Pitch (off-nadir angle), degrees.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
-          value_parser = finite_in(-90.0, 90.0))]
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        allow_hyphen_values = true,
+        value_parser = finite_in(-90.0, 90.0),
+    )]
     pub pitch: f64,
     /// Roll about the view axis, degrees.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
-          value_parser = finite_in(-360.0, 360.0))]
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        allow_hyphen_values = true,
+        value_parser = finite_in(-360.0, 360.0),
+    )]
     pub roll: f64,
     /// Orientation mode: north or forward.
     #[arg(long, default_value = "north")]
     pub mode: String,
     /// Radial distortion k1 of the lens (0 = pinhole).
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
-          value_parser = finite_in(-1.0, 1.0))]
+    #[arg(
+        long,
+        default_value_t = 0.0,
+        allow_hyphen_values = true,
+        value_parser = finite_in(-1.0, 1.0),
+    )]
     pub k1: f64,
     /// Night-lights texture (equirectangular; JPEG/PNG/EXR/GeoTIFF). Default: the bundled one.
     #[arg(long)]
