@@ -183,16 +183,8 @@ pub fn scene_camera(
     } else {
         return Ok(None);
     };
-    let c = FrameCamera::load(&path)?;
-    crate::camera::pose::check_rotation(
-        DMat3::from_cols_array(&c.rot_cam_to_ecef),
-        "rot_cam_to_ecef",
-    )
-    .map_err(|e| Error::decode(&path, e.to_string()))?;
-    if !c.position_ecef_m.iter().all(|v| v.is_finite()) {
-        return Err(Error::decode(&path, "position_ecef_m is not finite"));
-    }
-    Ok(Some((c, source)))
+    // `load` refuses a matrix that is not a rotation, naming the file.
+    Ok(Some((FrameCamera::load(&path)?, source)))
 }
 
 /// `scene/scene.json` of an experiment: every frame with a usable camera

@@ -246,8 +246,71 @@ pub struct FrameStatus {
     pub stage: String,
     /// Why the frame is not `ok`.
     pub reason: Option<String>,
-    /// Numbers worth a look (matches, inliers, GCPs, residuals…).
+    /// Numbers worth a look (matches, inliers, GCPs, residuals…). NaN and
+    /// ±inf (an NCC over a dark reference, say) are written as the strings
+    /// "NaN", "inf", "-inf": JSON has no such numbers, and serde_json would
+    /// write `null` and then refuse to read it back.
+    #[serde(with = "metric_json")]
     pub metrics: BTreeMap<String, f64>,
+}
+
+/// The JSON form of [`FrameStatus::metrics`]. Finite values are plain
+/// numbers; they come back bit for bit because the workspace builds
+/// serde_json with `float_roundtrip` (`status.json` is loaded and saved by
+/// every stage, so an ulp lost on reading would change the file on a rerun).
+pub mod metric_json {
+    use std::collections::BTreeMap;
+
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Serialize)]
+    #[serde(untagged)]
+    enum Out {
+        Num(f64),
+        Text(&'static str),
+    }
+
+    pub fn serialize<S: Serializer>(m: &BTreeMap<String, f64>, s: S) -> Result<S::Ok, S::Error> {
+        let out: BTreeMap<&str, Out> = m
+            .iter()
+            .map(|(k, &v)| {
+                let o = if v.is_nan() {
+                    Out::Text("NaN")
+                } else if v == f64::INFINITY {
+                    Out::Text("inf")
+                } else if v == f64::NEG_INFINITY {
+                    Out::Text("-inf")
+                } else {
+                    Out::Num(v)
+                };
+                (k.as_str(), o)
+            })
+            .collect();
+        out.serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<BTreeMap<String, f64>, D::Error> {
+        let raw = BTreeMap::<String, serde_json::Value>::deserialize(d)?;
+        raw.into_iter()
+            .map(|(k, v)| {
+                let x = match &v {
+                    serde_json::Value::Number(n) => n.as_f64(),
+                    // Files written before non-finite values were spelt out.
+                    serde_json::Value::Null => Some(f64::NAN),
+                    serde_json::Value::String(t) => match t.as_str() {
+                        "NaN" => Some(f64::NAN),
+                        "inf" => Some(f64::INFINITY),
+                        "-inf" => Some(f64::NEG_INFINITY),
+                        _ => None,
+                    },
+                    _ => None,
+                };
+                x.map(|x| (k.clone(), x)).ok_or_else(|| {
+                    serde::de::Error::custom(format!("metric {k}: {v} is not a number"))
+                })
+            })
+            .collect()
+    }
 }
 
 impl FrameStatus {
@@ -504,5 +567,35 @@ mod tests {
         let one = FrameId::parse("ISS067-E-1").unwrap();
         assert!(back.usable_for(&one, "match") && back.usable_for(&one, "simulate"));
         assert!(!back.usable_for(&one, "georef"));
+    }
+
+    #[test]
+    fn metrics_survive_save_and_load_bit_for_bit() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("status.json");
+        let id = FrameId::parse("ISS067-E-1").unwrap();
+        // A value serde_json's default float parser reads back one ulp off
+        // (exact with `float_roundtrip`), a NaN (no NCC: the reference was
+        // dark) and infinities.
+        let awkward = f64::from_bits(0x409c_8a3c_484e_7ac3);
+        let mut s = StatusFile::open(&p).unwrap();
+        let st = FrameStatus::ok("georef")
+            .with("gsd_m", awkward)
+            .with("ncc_viirs", f64::NAN)
+            .with("big", f64::INFINITY)
+            .with("small", f64::NEG_INFINITY);
+        s.set(&id, st).unwrap();
+        let once = std::fs::read(&p).unwrap();
+        let back = StatusFile::load(&p).unwrap();
+        let m = &back.frames["ISS067-E-1"].metrics;
+        assert!(m["ncc_viirs"].is_nan());
+        assert_eq!(m["big"], f64::INFINITY);
+        assert_eq!(m["small"], f64::NEG_INFINITY);
+        assert_eq!(m["gsd_m"].to_bits(), awkward.to_bits());
+        // Loading and saving again changes no byte.
+        let mut again = StatusFile::open(&p).unwrap();
+        let rec = again.frames["ISS067-E-1"].clone();
+        again.set(&id, rec).unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), once);
     }
 }

@@ -508,9 +508,22 @@ impl FrameCamera {
             rot_cam_to_ecef: glam::DMat3::from_cols_array(&self.rot_cam_to_ecef),
         }
     }
+    /// Read a camera record; a matrix that is not a rotation or a position
+    /// that is not finite is an error naming the file (every stage that
+    /// ray-casts, renders or exports through it would be wrong).
     pub fn load(path: &Path) -> Result<FrameCamera> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        serde_json::from_str(&text).map_err(|e| Error::decode(path, e.to_string()))
+        let c: FrameCamera =
+            serde_json::from_str(&text).map_err(|e| Error::decode(path, e.to_string()))?;
+        crate::camera::pose::check_rotation(
+            glam::DMat3::from_cols_array(&c.rot_cam_to_ecef),
+            "rot_cam_to_ecef",
+        )
+        .map_err(|e| Error::decode(path, e.to_string()))?;
+        if !c.position_ecef_m.iter().all(|v| v.is_finite()) {
+            return Err(Error::decode(path, "position_ecef_m is not finite"));
+        }
+        Ok(c)
     }
     pub fn save(&self, path: &Path) -> Result<()> {
         let text = serde_json::to_string_pretty(self)
