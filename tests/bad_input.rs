@@ -793,12 +793,13 @@ fn frame_states(exp: &Path) -> std::collections::BTreeMap<String, (String, Strin
 fn a_broken_photo_and_an_impossible_render_leave_the_other_frame_georeferenced() {
     let dir = tempfile::tempdir().unwrap();
     let exp = small_timelapse(dir.path(), 50.0);
-    // Frame 1's render cannot be written; frame 3's photo is cut in half
-    // after synth. Frame 2, between them, is fine.
-    let blocked = block_render(&exp, 1);
-    let f3 = exp.join("raw/ISS999-E-000003.JPG");
-    let bytes = std::fs::read(&f3).unwrap();
-    std::fs::write(&f3, &bytes[..bytes.len() / 2]).unwrap();
+    // Frame 1's photo is cut in half after synth (the timelapse pointing is
+    // then worked out on frame 2, the first photo that can be read); frame
+    // 3's render cannot be written. Frame 2, between them, is fine.
+    let f1 = exp.join("raw/ISS999-E-000001.JPG");
+    let bytes = std::fs::read(&f1).unwrap();
+    std::fs::write(&f1, &bytes[..bytes.len() / 2]).unwrap();
+    let blocked = block_render(&exp, 3);
 
     let o = run_issgeo(&["run", s(&exp)], dir.path());
     no_panic(&o);
@@ -811,19 +812,23 @@ fn a_broken_photo_and_an_impossible_render_leave_the_other_frame_georeferenced()
         o.stdout
     );
     let st = frame_states(&exp);
-    let (state, stage, reason) = &st["ISS999-E-000001"];
+    let (state, stage, reason) = &st["ISS999-E-000003"];
     assert_eq!(
         (state.as_str(), stage.as_str()),
         ("rejected", "simulate"),
         "{reason}"
     );
     assert!(reason.contains(&blocked.display().to_string()), "{reason}");
-    let (state, _, reason) = &st["ISS999-E-000003"];
+    let (state, _, reason) = &st["ISS999-E-000001"];
     assert_eq!(state, "rejected");
     assert!(
-        reason.contains("ISS999-E-000003.JPG") && reason.contains("truncated"),
+        reason.contains("ISS999-E-000001.JPG") && reason.contains("truncated"),
         "{reason}"
     );
+    let o: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(exp.join("orientation.json")).unwrap())
+            .unwrap();
+    assert_eq!(o["frame"], "ISS999-E-000002", "{o}");
     assert!(
         matches!(st["ISS999-E-000002"].0.as_str(), "ok" | "low_confidence"),
         "{st:?}"
@@ -831,7 +836,7 @@ fn a_broken_photo_and_an_impossible_render_leave_the_other_frame_georeferenced()
     // The products of the timelapse exist and tell the same story.
     let vrt = std::fs::read_to_string(exp.join("geo/mosaic.vrt")).unwrap();
     assert!(vrt.contains("ISS999-E-000002_rect.tif"), "{vrt}");
-    assert!(!vrt.contains("ISS999-E-000001_rect.tif"));
+    assert!(!vrt.contains("ISS999-E-000001_rect.tif") && !vrt.contains("ISS999-E-000003_rect.tif"));
     let html = std::fs::read_to_string(exp.join("report/index.html")).unwrap();
     assert!(
         html.contains("truncated") && html.contains("2 rejected"),
@@ -916,6 +921,100 @@ fn a_timelapse_where_every_frame_fails_exits_2_and_still_reports() {
         }
         assert_eq!(f["pitch_deg"].as_f64(), Some(0.0));
     }
+}
+
+/// Every photo of a synthetic timelapse replaced by a black one with the
+/// same EXIF: no lights at all.
+fn blacken_photos(exp: &Path) {
+    for n in 1..=3 {
+        let p = exp.join(format!("raw/ISS999-E-00000{n}.JPG"));
+        let info = issgeo::camera::read_photo_info(&p).unwrap();
+        let black = image::RgbImage::new(info.width_px, info.height_px);
+        let jpg = issgeo::simulate::encode_jpeg_with_exif(
+            &black,
+            90,
+            &issgeo::simulate::ExifFields {
+                make: info.make.clone().unwrap(),
+                model: info.model.clone().unwrap(),
+                time_utc: info.time_utc,
+                utc_offset_s: None,
+                focal_mm: info.focal_mm,
+                width_px: info.width_px,
+                height_px: info.height_px,
+            },
+        )
+        .unwrap();
+        std::fs::write(&p, jpg).unwrap();
+    }
+}
+
+#[test]
+fn frames_that_cannot_be_oriented_are_rejected_and_reported_never_guessed() {
+    // Blind orientation (no pointing, no search window in exp.toml), every
+    // photo black: each frame gets the "no usable lights" status at orient,
+    // none a pointing; the run goes through to the report and exits 2.
+    let dir = tempfile::tempdir().unwrap();
+    let exp = dir.path().join("exp");
+    let o = run_issgeo(
+        &["synth", s(&exp), "--frames", "3", "--size", "640x426"],
+        dir.path(),
+    );
+    assert!(o.success, "{}{}", o.stdout, o.stderr);
+    std::fs::write(
+        exp.join("exp.toml"),
+        "[experiment]\nmission = \"ISS999\"\n\n[time]\nestimate_clock = false\n",
+    )
+    .unwrap();
+    blacken_photos(&exp);
+    let o = run_issgeo(&["run", s(&exp)], dir.path());
+    no_panic(&o);
+    no_temp_files(&exp);
+    assert_eq!(o.code, Some(2), "{}\n{}", o.stdout, o.stderr);
+    assert!(
+        o.stderr
+            .contains("0 of 3 frames georeferenced (0 low confidence, 3 rejected, 0 missing)"),
+        "{}",
+        o.stderr
+    );
+    for (id, (state, stage, reason)) in frame_states(&exp) {
+        assert_eq!((state.as_str(), stage.as_str()), ("rejected", "orient"), "{id}");
+        assert!(reason.contains("light sources"), "{id}: {reason}");
+        assert!(!exp.join(format!("orient/{id}.json")).exists(), "{id}");
+    }
+    assert!(!exp.join("orientation.json").exists());
+    assert!(!exp.join("geo/mosaic.vrt").exists());
+    let html = std::fs::read_to_string(exp.join("report/index.html")).unwrap();
+    assert!(html.contains("light sources") && html.contains("3 rejected"), "report");
+    // The orient stage alone says that nothing could be oriented.
+    let o = run_issgeo(&["orient", s(&exp)], dir.path());
+    fails_with(&o, &["no frame could be oriented", "status.json"]);
+
+    // The timelapse pointing of `[search]` (synth's exp.toml) when no photo
+    // can be read: every frame rejected at orient with why, exit 2.
+    let exp = dir.path().join("exp2");
+    let o = run_issgeo(
+        &["synth", s(&exp), "--frames", "3", "--size", "640x426"],
+        dir.path(),
+    );
+    assert!(o.success, "{}{}", o.stdout, o.stderr);
+    for n in 1..=3 {
+        let p = exp.join(format!("raw/ISS999-E-00000{n}.JPG"));
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+    }
+    let o = run_issgeo(&["run", s(&exp)], dir.path());
+    no_panic(&o);
+    assert_eq!(o.code, Some(2), "{}\n{}", o.stdout, o.stderr);
+    for (id, (state, stage, reason)) in frame_states(&exp) {
+        assert_eq!((state.as_str(), stage.as_str()), ("rejected", "orient"), "{id}");
+        assert!(
+            reason.contains("no pointing for the timelapse")
+                && reason.contains("ISS999-E-000001.JPG")
+                && reason.contains("truncated"),
+            "{id}: {reason}"
+        );
+    }
+    assert!(exp.join("report/index.html").is_file());
 }
 
 #[test]

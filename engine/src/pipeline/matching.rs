@@ -266,12 +266,17 @@ pub fn match_frames_with(
 ) -> Result<()> {
     let exp = &ctx.exp;
     let cfg = &exp.config;
-    let orient_path = exp.orientation_json();
-    let o = Orientation::load(&orient_path)?;
-    let clock_path = exp.clock_json();
     let todo: Vec<usize> = (0..frames.len())
         .filter(|&i| frames[i].photo.is_some() && status.usable_for(&frames[i].id, "match"))
         .collect();
+    if todo.is_empty() {
+        // Every frame was rejected before (e.g. none could be oriented:
+        // there may be no orientation.json at all). Nothing to match.
+        return Ok(());
+    }
+    let orient_path = exp.orientation_json();
+    let o = Orientation::load(&orient_path)?;
+    let clock_path = exp.clock_json();
     let fresh = |i: usize| {
         let f = &frames[i];
         let photo = f.photo.as_deref().unwrap_or(Path::new(""));
@@ -281,7 +286,7 @@ pub fn match_frames_with(
             &[photo, &sim, &orient_path, &exp.config_path],
         ) && status.done_at(&f.id, "match")
     };
-    if !force && !todo.is_empty() && todo.iter().all(|&i| fresh(i)) {
+    if !force && todo.iter().all(|&i| fresh(i)) {
         for &i in &todo {
             let s = status
                 .frames

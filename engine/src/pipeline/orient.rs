@@ -191,7 +191,11 @@ pub fn orient_frames(
         OrientationMethod::Blind => orient_blind(ctx, frames, status, force, &mut progress),
         _ => {
             // The paper's single pointing, recorded for every frame.
-            let (o, _) = super::stages::orient(ctx, frames, force)?;
+            let o = match super::stages::orient(ctx, frames, force) {
+                Ok((o, _)) => o,
+                Err(e @ Error::Cancelled { .. }) => return Err(e),
+                Err(e) => return reject_all(ctx, frames, status, &e, &mut progress),
+            };
             let method = if cfg.orientation_method() == OrientationMethod::Fixed {
                 PointingMethod::Fixed
             } else {
@@ -229,6 +233,36 @@ pub fn orient_frames(
             Ok(())
         }
     }
+}
+
+/// No pointing for the timelapse (`search`/`fixed`: every frame shares
+/// it): each frame the orient stage would have recorded is rejected with
+/// the reason, and its stale `orient/<id>.json` (and `orientation.json`)
+/// removed; the run goes on to report them.
+fn reject_all(
+    ctx: &Context,
+    frames: &[Frame],
+    status: &mut StatusFile,
+    e: &Error,
+    progress: &mut impl FnMut(&Frame, &FrameStatus) -> bool,
+) -> Result<()> {
+    let why = format!("no pointing for the timelapse: {e}");
+    // A summary of an earlier run would claim a pointing.
+    let summary = ctx.exp.orientation_json();
+    if summary.exists() {
+        std::fs::remove_file(&summary).map_err(|e| Error::io(&summary, e))?;
+    }
+    for f in frames.iter().filter(|f| f.photo.is_some()) {
+        if !status.usable_for(&f.id, "orient") {
+            continue;
+        }
+        let out = ctx.exp.frame_pointing_json(&f.id);
+        if out.exists() {
+            std::fs::remove_file(&out).map_err(|e| Error::io(&out, e))?;
+        }
+        report(status, f, FrameStatus::rejected("orient", why.clone()), progress, "orient")?;
+    }
+    Ok(())
 }
 
 /// What the blind orientation of one frame found.

@@ -170,14 +170,20 @@ pub fn simulate(
     mut progress: impl FnMut(&Frame, &FrameStatus) -> bool,
 ) -> Result<()> {
     let exp = &ctx.exp;
+    let todo: Vec<&Frame> = frames
+        .iter()
+        .filter(|f| f.photo.is_some() && status.usable_for(&f.id, "simulate"))
+        .collect();
+    if todo.is_empty() {
+        // Every frame was rejected before (e.g. none could be oriented:
+        // there may be no orientation.json at all). Nothing to render.
+        return Ok(());
+    }
     let orient_path = exp.orientation_json();
     let o = Orientation::load(&orient_path)?;
     let clock = ClockOffset::load_or_zero(&exp.clock_json())?;
     let texture = ctx.texture()?;
-    for f in frames.iter().filter(|f| f.photo.is_some()) {
-        if !status.usable_for(&f.id, "simulate") {
-            continue;
-        }
+    for f in todo {
         let out = exp.sim_png(&f.id);
         let frame_orient = exp.frame_pointing_json(&f.id);
         let s = (|| -> Result<FrameStatus> {
@@ -340,20 +346,47 @@ fn orientation_hash(ctx: &Context, photo_bytes: &[u8], g: &FrameGeometry) -> Str
     h.finalize().iter().map(|b| format!("{b:02x}")).collect()
 }
 
-/// Orientation of the timelapse (paper §2.3) on its first usable frame:
-/// the fixed pointing of `[refine]` if given, else the coarse-to-fine
-/// search (SSIM + α·matches), then the least-squares refinement on matched
-/// rays when `[refine] enabled`. Cached in `orientation.json` with the hash
-/// of its inputs; reused when the hash matches and `force` is false.
+/// The first frame of `frames` whose geometry (EXIF time, orbit) can be
+/// worked out and whose photo can be read and decoded, with them: the
+/// frame the timelapse is oriented on. A broken first photo does not stop
+/// the timelapse; when no photo can be used, the error names the first
+/// frame's problem.
+fn first_usable_frame<'a>(
+    ctx: &Context,
+    frames: &'a [Frame],
+) -> Result<(&'a Frame, FrameGeometry, Vec<u8>, image::RgbImage)> {
+    let mut first_err: Option<Error> = None;
+    for f in frames.iter().filter(|f| f.photo.is_some()) {
+        let r = (|| -> Result<_> {
+            let g = ctx.geometry(f, 0.0)?;
+            let limits = &ctx.exp.config.limits;
+            let bytes = limits.read_file(&g.photo)?;
+            let photo = load_photo_bytes_with(&bytes, &g.photo, limits)?;
+            Ok((g, bytes, photo))
+        })();
+        match r {
+            Ok((g, bytes, photo)) => return Ok((f, g, bytes, photo)),
+            Err(e) => {
+                first_err.get_or_insert(e);
+            }
+        }
+    }
+    Err(match first_err {
+        None => Error::no_data("the timelapse has no photo to orient on"),
+        Some(e) => Error::no_data(format!("no photo of the timelapse can be oriented on ({e})")),
+    })
+}
+
+/// Orientation of the timelapse (paper §2.3) on its first usable frame
+/// (see [`first_usable_frame`]): the fixed pointing of `[refine]` if given,
+/// else the coarse-to-fine search (SSIM + α·matches), then the
+/// least-squares refinement on matched rays when `[refine] enabled`.
+/// Cached in `orientation.json` with the hash of its inputs; reused when
+/// the hash matches and `force` is false.
 pub fn orient(ctx: &Context, frames: &[Frame], force: bool) -> Result<(Orientation, bool)> {
     let exp = &ctx.exp;
     let cfg = &exp.config;
-    let frame = frames
-        .iter()
-        .find(|f| f.photo.is_some())
-        .ok_or_else(|| Error::no_data("the timelapse has no photo to orient on"))?;
-    let g = ctx.geometry(frame, 0.0)?;
-    let bytes = std::fs::read(&g.photo).map_err(|e| Error::io(&g.photo, e))?;
+    let (frame, g, bytes, photo) = first_usable_frame(ctx, frames)?;
     let hash = orientation_hash(ctx, &bytes, &g);
     let path = exp.orientation_json();
     if !force {
@@ -379,7 +412,6 @@ pub fn orient(ctx: &Context, frames: &[Frame], force: bool) -> Result<(Orientati
         evaluations: 0,
         method: "fixed".into(),
     };
-    let photo = load_photo_with(&g.photo, &ctx.exp.config.limits)?;
     let texture = ctx.texture()?;
     let scene = crate::orientation::search::Scene {
         intrinsics: g.intrinsics,

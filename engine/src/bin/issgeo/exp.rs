@@ -81,7 +81,14 @@ pub fn orient(a: &ExpArgs) -> Result<()> {
         print_status(f, s);
         true
     })?;
-    if let Ok(o) = issgeo::pipeline::stages::Orientation::load(&ctx.exp.orientation_json()) {
+    let summary = ctx.exp.orientation_json();
+    if frames.iter().any(|f| f.photo.is_some()) && !summary.exists() {
+        anyhow::bail!(
+            "no frame could be oriented ({} gives each frame's reason)",
+            ctx.exp.status_json().display()
+        );
+    }
+    if let Ok(o) = issgeo::pipeline::stages::Orientation::load(&summary) {
         println!(
             "pointing        yaw {:.3} pitch {:.3} roll {:.3} deg ({:?} mode), focal ×{:.4}, k1 {:.4} on {}",
             o.yaw_deg, o.pitch_deg, o.roll_deg, o.mode, o.focal_scale, o.k1, o.frame
