@@ -193,6 +193,23 @@ pub fn evaluate_frame(
     earth: &EarthModel,
     opts: &EvalOptions,
 ) -> Result<FrameEval> {
+    evaluate_frame_with(id, gcps, camera, earth, opts, |px, py| {
+        pixel_to_ground(camera, earth, None, px, py)
+    })
+}
+
+/// [`evaluate_frame`] with the true ground point of a pixel given by
+/// `truth_ground` (a true lens the pipeline's [`Camera`] does not model:
+/// [`crate::simulate::FrameTruth::pixel_to_ground`]); `camera` gives the
+/// image size and the camera position.
+pub fn evaluate_frame_with(
+    id: &str,
+    gcps: &[Gcp],
+    camera: &Camera,
+    earth: &EarthModel,
+    opts: &EvalOptions,
+    truth_ground: impl Fn(f64, f64) -> Option<crate::earth::Geodetic>,
+) -> Result<FrameEval> {
     opts.validate()?;
     let fit = fit_image_to_ground(gcps, opts.lambda)?;
     let hull = convex_hull(gcps.iter().map(|g| (g.pixel, g.line)).collect());
@@ -214,7 +231,7 @@ pub fn evaluate_frame(
             if near_gcp {
                 continue;
             }
-            let Some(t) = pixel_to_ground(camera, earth, None, px, py) else {
+            let Some(t) = truth_ground(px, py) else {
                 continue;
             };
             let angle = view_angle_rad(
@@ -272,11 +289,15 @@ pub fn evaluate_truth(
     mut gcps_for: impl FnMut(&crate::simulate::FrameTruth) -> Result<Vec<Gcp>>,
 ) -> Result<EvalReport> {
     opts.validate()?;
+    let earth = truth.spec.earth;
     let mut frames = Vec::new();
     let mut skipped = Vec::new();
     for f in &truth.frames {
-        let evaluated = gcps_for(f)
-            .and_then(|gcps| evaluate_frame(&f.id, &gcps, &f.camera(), &truth.spec.earth, opts));
+        let evaluated = gcps_for(f).and_then(|gcps| {
+            evaluate_frame_with(&f.id, &gcps, &f.camera(), &earth, opts, |px, py| {
+                f.pixel_to_ground(&earth, px, py)
+            })
+        });
         match evaluated {
             Ok(e) => frames.push(e),
             Err(e) => skipped.push(SkippedFrame {
@@ -286,6 +307,123 @@ pub fn evaluate_truth(
         }
     }
     Ok(EvalReport::new(opts.clone(), frames, skipped))
+}
+
+/// [`evaluate_truth`] and the pointing error of every frame: `camera_for`
+/// gives a frame's fitted camera-to-ECEF rotation (typically from the
+/// match stage's `gcps/<id>_camera.json`); a frame for which it fails has
+/// no camera and counts as failed ([`PointingSummary`]).
+///
+/// # Errors
+/// Only invalid options.
+pub fn evaluate_truth_with_pointing(
+    truth: &crate::simulate::Truth,
+    opts: &EvalOptions,
+    gcps_for: impl FnMut(&crate::simulate::FrameTruth) -> Result<Vec<Gcp>>,
+    mut camera_for: impl FnMut(&crate::simulate::FrameTruth) -> Result<glam::DMat3>,
+) -> Result<EvalReport> {
+    let mut report = evaluate_truth(truth, opts, gcps_for)?;
+    let frames: Vec<FramePointing> = truth
+        .frames
+        .iter()
+        .map(|f| match camera_for(f) {
+            Ok(r) => match rotation_angle_rad(r, f.camera().rot_cam_to_ecef) {
+                Some(a) => FramePointing {
+                    id: f.id.clone(),
+                    error_deg: Some(a.to_degrees()),
+                    reason: None,
+                },
+                None => FramePointing {
+                    id: f.id.clone(),
+                    error_deg: None,
+                    reason: Some("the fitted camera's rotation is not a rotation".into()),
+                },
+            },
+            Err(e) => FramePointing {
+                id: f.id.clone(),
+                error_deg: None,
+                reason: Some(e.to_string()),
+            },
+        })
+        .collect();
+    report.pointing = Some(PointingSummary::new(frames));
+    Ok(report)
+}
+
+/// The angle of the rotation that takes `b` to `a` (both camera-to-ECEF),
+/// radians in [0, π]: the pointing error of a fitted camera `a` against
+/// the truth `b`, whatever the axis. `None` when either is not a rotation
+/// (|RᵀR − I| > 1e-6 or det < 0, or not finite).
+pub fn rotation_angle_rad(a: glam::DMat3, b: glam::DMat3) -> Option<f64> {
+    let is_rotation = |m: glam::DMat3| {
+        m.to_cols_array().iter().all(|v| v.is_finite())
+            && (m.transpose() * m - glam::DMat3::IDENTITY)
+                .to_cols_array()
+                .iter()
+                .all(|v| v.abs() < 1e-6)
+            && m.determinant() > 0.0
+    };
+    if !(is_rotation(a) && is_rotation(b)) {
+        return None;
+    }
+    // Robust for small angles: |R − I|_F = 2√2·sin(θ/2) for R = aᵀb.
+    let d = a.transpose() * b - glam::DMat3::IDENTITY;
+    let frob = d.to_cols_array().iter().map(|v| v * v).sum::<f64>().sqrt();
+    Some(
+        2.0 * (frob / (2.0 * std::f64::consts::SQRT_2))
+            .clamp(0.0, 1.0)
+            .asin(),
+    )
+}
+
+/// A frame's pointing error against the truth.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FramePointing {
+    pub id: String,
+    /// Angle between the fitted and the true camera rotation, degrees;
+    /// `None` when the frame has no fitted camera.
+    pub error_deg: Option<f64>,
+    /// Why there is no error (no camera file, not a rotation…).
+    pub reason: Option<String>,
+}
+
+/// Pointing errors of every frame and the share within
+/// [`POINTING_OK_DEG`]; a frame without a camera counts as failed.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PointingSummary {
+    pub threshold_deg: f64,
+    pub frames: Vec<FramePointing>,
+    /// Frames with a fitted camera, and within the threshold.
+    pub with_camera: usize,
+    pub within_threshold: usize,
+    /// `within_threshold / frames` (0 for no frame).
+    pub share_within_threshold: f64,
+    /// Median error over the frames with a camera.
+    pub median_error_deg: Option<f64>,
+}
+
+/// The pointing error a frame must be within to count as found, degrees.
+pub const POINTING_OK_DEG: f64 = 0.5;
+
+impl PointingSummary {
+    pub fn new(frames: Vec<FramePointing>) -> PointingSummary {
+        let mut errs: Vec<f64> = frames.iter().filter_map(|f| f.error_deg).collect();
+        errs.sort_by(f64::total_cmp);
+        let within = errs.iter().filter(|&&e| e <= POINTING_OK_DEG).count();
+        let n = frames.len();
+        PointingSummary {
+            threshold_deg: POINTING_OK_DEG,
+            with_camera: errs.len(),
+            within_threshold: within,
+            share_within_threshold: if n == 0 {
+                0.0
+            } else {
+                within as f64 / n as f64
+            },
+            median_error_deg: Stats::of(&errs).median_m,
+            frames,
+        }
+    }
 }
 
 fn region_stats(
@@ -342,6 +480,10 @@ pub struct EvalReport {
     /// Frames that could not be evaluated, with the reason (a missing
     /// `.points` file, too few GCPs, a spline that cannot be fitted…).
     pub skipped: Vec<SkippedFrame>,
+    /// The pointing error of every frame, when the fitted cameras were
+    /// given ([`evaluate_truth_with_pointing`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pointing: Option<PointingSummary>,
 }
 
 /// A frame left out of an [`EvalReport`], and why.
@@ -369,6 +511,7 @@ impl EvalReport {
             options,
             frames,
             skipped,
+            pointing: None,
         }
     }
 
@@ -430,6 +573,40 @@ impl std::fmt::Display for EvalReport {
         }
         for s in &self.skipped {
             writeln!(f, "{:<24} skipped: {}", s.id, s.reason)?;
+        }
+        if let Some(p) = &self.pointing {
+            writeln!(f, "{:<24} {:>16}", "frame", "pointing_err_deg")?;
+            for fr in &p.frames {
+                match (fr.error_deg, &fr.reason) {
+                    (Some(e), _) => writeln!(
+                        f,
+                        "{:<24} {e:>16.3}{}",
+                        fr.id,
+                        if e <= p.threshold_deg {
+                            ""
+                        } else {
+                            "  (over the threshold)"
+                        }
+                    )?,
+                    (None, r) => writeln!(
+                        f,
+                        "{:<24} {:>16}  no camera: {}",
+                        fr.id,
+                        "-",
+                        r.as_deref().unwrap_or("")
+                    )?,
+                }
+            }
+            writeln!(
+                f,
+                "pointing within {:.1}°: {} of {} frames ({:.0} %), {} with a camera, median {}°",
+                p.threshold_deg,
+                p.within_threshold,
+                p.frames.len(),
+                100.0 * p.share_within_threshold,
+                p.with_camera,
+                p.median_error_deg.map_or("-".into(), |m| format!("{m:.3}"))
+            )?;
         }
         Ok(())
     }

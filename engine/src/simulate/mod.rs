@@ -8,8 +8,13 @@
 //!   pointings (optionally drifting), with lens distortion, a camera-clock
 //!   error and photographic degradations, written as `raw/<ID>.JPG` plus
 //!   `truth.json` holding every frame's true camera.
+//! - [`hard`]: random scenes over the whole pointing range, rendered from a
+//!   finer texture than the pipeline's reference with clouds, limb,
+//!   airglow, stars, lightning, ISS structure and a Brown lens, each an
+//!   experiment with only a mission and a TLE file (`issgeo synth --scenes`).
 
 pub mod exif_writer;
+pub mod hard;
 pub mod truth;
 
 pub use exif_writer::{ExifFields, encode_jpeg_with_exif, exif_app1, round_to_ms};

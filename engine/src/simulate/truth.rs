@@ -29,6 +29,7 @@ use chrono::{DateTime, Utc};
 use glam::{DMat3, DVec3};
 
 use super::exif_writer::{ExifFields, encode_jpeg_with_exif, round_to_ms};
+use super::hard::{BrownLens, HardScene, TrueCamera};
 use crate::camera::{Camera, Intrinsics, OrientationMode, Pointing, sensor_size_m};
 use crate::earth::EarthModel;
 use crate::orbit::Ephemeris;
@@ -311,10 +312,17 @@ pub struct FrameTruth {
     pub alt_km: f64,
     /// Fraction of the pixels whose ray hits the Earth.
     pub earth_fraction: f64,
+    /// The true lens when it is more than the pipeline's model (a hard
+    /// scene: `k2` and a principal-point offset; its `k1` equals
+    /// `intrinsics.k1`). Absent: the pinhole + `k1` of `intrinsics`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lens: Option<BrownLens>,
 }
 
 impl FrameTruth {
-    /// The exact camera that rendered the frame.
+    /// The camera that rendered the frame, in the pipeline's model (exact
+    /// unless [`FrameTruth::lens`] is given: then see
+    /// [`FrameTruth::true_camera`]).
     pub fn camera(&self) -> Camera {
         let [x, y, z] = self.rot_cam_to_ecef_cols;
         Camera {
@@ -325,6 +333,32 @@ impl FrameTruth {
                 DVec3::from_array(y),
                 DVec3::from_array(z),
             ),
+        }
+    }
+
+    /// The exact camera that rendered the frame, with the full lens.
+    pub fn true_camera(&self) -> TrueCamera {
+        TrueCamera::new(
+            self.camera(),
+            self.lens.unwrap_or(BrownLens {
+                k1: self.intrinsics.k1,
+                ..BrownLens::default()
+            }),
+        )
+    }
+
+    /// The ground point of a continuous pixel position through the true
+    /// camera: [`crate::raycast::pixel_to_ground`] on the pipeline's model
+    /// when there is no extra lens (bit for bit), the full lens otherwise.
+    pub fn pixel_to_ground(
+        &self,
+        earth: &EarthModel,
+        px: f64,
+        py: f64,
+    ) -> Option<crate::earth::Geodetic> {
+        match self.lens {
+            None => crate::raycast::pixel_to_ground(&self.camera(), earth, None, px, py),
+            Some(_) => self.true_camera().pixel_to_ground(earth, px, py),
         }
     }
 }
@@ -339,6 +373,10 @@ pub struct Truth {
     /// The night-lights texture the frames were rendered from.
     pub texture: PathBuf,
     pub frames: Vec<FrameTruth>,
+    /// What a hard scene (`issgeo synth --scenes`) adds: its parameters,
+    /// crop, time and per-frame facts. Absent for [`generate`]'s timelapses.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scene: Option<Box<HardScene>>,
 }
 
 impl Truth {
@@ -369,6 +407,10 @@ pub fn load_truth(path: &Path) -> Result<Truth> {
         f.intrinsics
             .validate()
             .map_err(|e| Error::decode_at(path, format!("frame {}", f.id), e.to_string()))?;
+        if let Some(lens) = f.lens {
+            lens.validate(f.true_camera().corner_radius())
+                .map_err(|e| Error::decode_at(path, format!("frame {}", f.id), e.to_string()))?;
+        }
         let cam = f.camera();
         let r = cam.rot_cam_to_ecef;
         let orthonormal = (r.transpose() * r - DMat3::IDENTITY)
@@ -461,6 +503,7 @@ pub fn generate(
             subpoint_lon_deg: sub.lon_deg(),
             alt_km: sub.height_m / 1000.0,
             earth_fraction: hits as f64 / r.latlon.lat_rad.len() as f64,
+            lens: None,
         });
     }
     let truth = Truth {
@@ -468,6 +511,7 @@ pub fn generate(
         spec: spec.clone(),
         texture: texture.source().to_path_buf(),
         frames,
+        scene: None,
     };
     let json = serde_json::to_vec_pretty(&truth)
         .map_err(|e| Error::param("truth.json", format!("serialisation failed: {e}")))?;

@@ -15,6 +15,20 @@ pub fn bundled(rel: &str) -> PathBuf {
         .join(rel)
 }
 
+/// A path in the shared data set beside the repository
+/// (`$ISSGEO_SHARED_DATA` or `<repository>/../shared/data`), which may not exist.
+pub fn shared_data(rel: &str) -> PathBuf {
+    match std::env::var_os("ISSGEO_SHARED_DATA") {
+        Some(p) => PathBuf::from(p).join(rel),
+        None => PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("..")
+            .join("..")
+            .join("shared")
+            .join("data")
+            .join(rel),
+    }
+}
+
 #[derive(clap::Args, Clone, Debug)]
 pub struct OrbitArgs {
     /// TLE / OMM files or folders (default: the bundled data/tle).

@@ -10,12 +10,56 @@ use issgeo::orbit::Ephemeris;
 use issgeo::simulate::{TimelapseSpec, generate};
 use issgeo::texture::Texture;
 
-use crate::common::{bundled, parse_size};
+use crate::common::{bundled, parse_size, shared_data};
+
+const HAND_AIMED: [&str; 8] = [
+    "frames",
+    "interval_s",
+    "size",
+    "yaw",
+    "pitch",
+    "roll",
+    "k1",
+    "clock_offset_s",
+];
 
 #[derive(clap::Args)]
 pub struct SynthArgs {
-    /// Experiment folder to create.
+    /// Experiment folder to create (with --scenes: the folder of the
+    /// scene folders OUT/scene_000, OUT/scene_001, …).
     pub out: PathBuf,
+    /// Hard mode: this many random scenes over the whole pointing range,
+    /// rendered from a regional 0.005° crop (finer than the pipeline's
+    /// reference) with clouds, limb, airglow, stars, lightning, ISS
+    /// structure and a Brown k1/k2 lens with a principal-point offset, each
+    /// an experiment with only [experiment] mission and [orbit] tle.
+    #[arg(long, conflicts_with_all = HAND_AIMED)]
+    pub scenes: Option<usize>,
+    /// Hard mode: draw every scene over this regional crop (italy_wmed,
+    /// us_midwest, japan, mexico, socal_baja; default: any of them).
+    #[arg(long, requires = "scenes")]
+    pub region: Option<String>,
+    /// Hard mode: render from this plate-carrée crop instead (8-bit sRGB
+    /// JPEG/PNG), covering --photo-texture-bounds.
+    #[arg(long, requires_all = ["scenes", "photo_texture_bounds"], conflicts_with = "region")]
+    pub photo_texture: Option<PathBuf>,
+    /// Bounds of --photo-texture: lon0,lat0,lon1,lat1 in degrees (west,
+    /// south, east, north; the image's upper-left corner is lon0,lat1).
+    #[arg(long, requires = "photo_texture", allow_hyphen_values = true)]
+    pub photo_texture_bounds: Option<String>,
+    /// Hard mode: the folder of the regional crops (default:
+    /// ../shared/data/textures/regional_z8 beside the repository).
+    #[arg(long, requires = "scenes")]
+    pub regional_dir: Option<PathBuf>,
+    /// Hard mode: the global texture used outside the crop (default: the
+    /// shared 16384×8192 Black Marble when present, else the bundled one).
+    #[arg(long, requires = "scenes")]
+    pub global_texture: Option<PathBuf>,
+    /// Hard mode: TLE text files or folders whose history the scene times
+    /// are drawn from (default: the shared 2017-H1 and 2024-25 histories
+    /// when present, else the bundled TLE files).
+    #[arg(long = "tle", num_args = 1.., requires = "scenes")]
+    pub tle: Vec<PathBuf>,
     /// Number of frames.
     #[arg(long, default_value_t = 3)]
     pub frames: usize,
@@ -38,12 +82,15 @@ pub struct SynthArgs {
     /// Camera clock error: EXIF time = true time − this, seconds.
     #[arg(long, default_value_t = 1.5, allow_hyphen_values = true)]
     pub clock_offset_s: f64,
-    /// Seed of the noise.
+    /// Seed of the noise (with --scenes: of everything).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
 }
 
 pub fn run(a: SynthArgs) -> Result<()> {
+    if let Some(n) = a.scenes {
+        return run_hard(&a, n);
+    }
     let (w, h) = parse_size(&a.size)?;
     let spec = TimelapseSpec {
         frames: a.frames,
@@ -86,6 +133,179 @@ pub fn run(a: SynthArgs) -> Result<()> {
     Ok(())
 }
 
+/// `issgeo synth OUT --scenes N`: plan, render and write every scene, then
+/// a contact sheet of their first frames.
+fn run_hard(a: &SynthArgs, n: usize) -> Result<()> {
+    use issgeo::simulate::hard::{
+        CropBounds, HardGenerator, PhotoTexture, REGIONS, RegionChoice, RegionalTexture,
+        SamplerOptions, composite::region_file_name, contact_sheet, load_global_lights,
+    };
+    use std::collections::HashMap;
+    use std::sync::Arc;
+
+    if n == 0 {
+        anyhow::bail!("--scenes: need at least one scene");
+    }
+    let regions: Vec<RegionChoice> = match (&a.photo_texture, &a.photo_texture_bounds) {
+        (Some(path), Some(b)) => vec![RegionChoice {
+            name: "custom".into(),
+            bounds: CropBounds::parse(b).context("--photo-texture-bounds")?,
+            path: path.clone(),
+        }],
+        _ => {
+            let dir = a
+                .regional_dir
+                .clone()
+                .unwrap_or_else(|| shared_data("textures/regional_z8"));
+            let all: Vec<RegionChoice> = REGIONS
+                .iter()
+                .map(|(name, bounds)| RegionChoice {
+                    name: name.to_string(),
+                    bounds: *bounds,
+                    path: dir.join(region_file_name(name)),
+                })
+                .collect();
+            let chosen: Vec<RegionChoice> = match &a.region {
+                Some(r) => {
+                    let Some(c) = all.iter().find(|c| &c.name == r) else {
+                        let names: Vec<&str> = REGIONS.iter().map(|(n, _)| *n).collect();
+                        anyhow::bail!("--region: '{r}' is none of {}", names.join(", "));
+                    };
+                    vec![c.clone()]
+                }
+                None => all.into_iter().filter(|c| c.path.is_file()).collect(),
+            };
+            if let Some(missing) = chosen.iter().find(|c| !c.path.is_file()) {
+                anyhow::bail!("regional crop {} not found", missing.path.display());
+            }
+            if chosen.is_empty() {
+                anyhow::bail!(
+                    "no regional crop found in {} (give --regional-dir or --photo-texture)",
+                    dir.display()
+                );
+            }
+            chosen
+        }
+    };
+    let global_path = a.global_texture.clone().unwrap_or_else(|| {
+        let shared = shared_data("textures/BlackMarble_VIIRS_gibs_platecarree_16384x8192.jpg");
+        if shared.is_file() {
+            shared
+        } else {
+            bundled("textures/BlackMarble_VIIRS_4096x2048.jpg")
+        }
+    });
+    let tle_paths: Vec<PathBuf> = if !a.tle.is_empty() {
+        a.tle.clone()
+    } else {
+        let shared: Vec<PathBuf> = [
+            "tle/iss_25544_2017-01-01_2017-06-30_spacetrack.txt",
+            "tle/iss_25544_from_omm_2024-09-15_2025-03-09.tle",
+        ]
+        .iter()
+        .map(|r| shared_data(r))
+        .filter(|p| p.is_file())
+        .collect();
+        if shared.is_empty() {
+            let dir = bundled("tle");
+            let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
+                .with_context(|| format!("reading {}", dir.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "tle" || x == "txt"))
+                .collect();
+            v.sort();
+            v
+        } else {
+            shared
+        }
+    };
+    let eph = Ephemeris::from_paths(&tle_paths).context("loading the TLE history")?;
+    println!(
+        "passes          {} element sets from {}",
+        eph.len(),
+        tle_paths
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let generator = HardGenerator::new(&eph, regions, SamplerOptions::default())?;
+    println!("global texture  {}", global_path.display());
+    let global = Arc::new(load_global_lights(&global_path)?);
+    let mut crops: HashMap<String, Arc<RegionalTexture>> = HashMap::new();
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let mut firsts = Vec::new();
+    for i in 0..n {
+        let plan = generator.plan(a.seed, i)?;
+        let reg = match crops.get(&plan.region.name) {
+            Some(r) => r.clone(),
+            None => {
+                let r = Arc::new(RegionalTexture::load(
+                    &plan.region.path,
+                    plan.region.bounds,
+                )?);
+                crops.insert(plan.region.name.clone(), r.clone());
+                r
+            }
+        };
+        let texture = PhotoTexture::new(reg, global.clone(), PhotoTexture::DEFAULT_FEATHER_DEG)?;
+        let dir = a.out.join(format!("scene_{i:03}"));
+        let t0 = std::time::Instant::now();
+        let truth = generator.render(&plan, &texture, &global_path, &dir)?;
+        let p = &plan.params;
+        println!(
+            "scene {i:3}       {} {} {} {:.0} mm {}×{} yaw {:.0}° pitch {:.0}° roll {:.0}°, {} frame(s){}{}{} in {:.1} s → {}",
+            plan.region.name,
+            plan.time.start_utc.format("%Y-%m-%d %H:%M:%S"),
+            p.model,
+            p.focal_mm,
+            p.width_px,
+            p.height_px,
+            p.yaw_deg,
+            p.pitch_deg,
+            p.roll_deg,
+            p.frames,
+            p.clouds
+                .map(|c| format!(", {:.0} % cloud", 100.0 * c.cover))
+                .unwrap_or_default(),
+            if p.lightning_max_flashes.is_some() {
+                ", lightning"
+            } else {
+                ""
+            },
+            if p.structure_corner.is_some() {
+                ", ISS structure"
+            } else {
+                ""
+            },
+            t0.elapsed().as_secs_f64(),
+            dir.display()
+        );
+        let first = dir.join(&truth.frames[0].file);
+        firsts.push(
+            image::open(&first)
+                .with_context(|| format!("reading back {}", first.display()))?
+                .to_rgb8(),
+        );
+    }
+    let sheet = contact_sheet(&firsts, 320, 6);
+    let path = a.out.join("contact.png");
+    issgeo::io::write_atomic(&path, |tmp| {
+        sheet
+            .save_with_format(tmp, image::ImageFormat::Png)
+            .map_err(|e| issgeo::Error::Io {
+                path: path.clone(),
+                source: std::io::Error::other(e.to_string()),
+            })
+    })?;
+    println!(
+        "wrote           {n} scenes and {} in {}",
+        path.display(),
+        a.out.display()
+    );
+    Ok(())
+}
+
 #[derive(clap::Args)]
 pub struct EvalArgs {
     /// The experiment (exp.toml or its folder).
@@ -95,7 +315,9 @@ pub struct EvalArgs {
     pub truth: Option<PathBuf>,
 }
 
-/// Check-point errors of the experiment's `.points` files against the truth.
+/// Check-point errors of the experiment's `.points` files against the
+/// truth, and the pointing error of every frame's fitted camera
+/// (`gcps/<id>_camera.json`, written by the match stage).
 pub fn eval(a: EvalArgs) -> Result<()> {
     let exp = issgeo::pipeline::Experiment::open(&a.exp)?;
     let truth_path = a
@@ -103,12 +325,27 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| exp.root.join("truth.json"));
     let truth = issgeo::simulate::load_truth(&truth_path)?;
-    let report =
-        issgeo::eval::evaluate_truth(&truth, &issgeo::eval::EvalOptions::default(), |f| {
-            let id = issgeo::pipeline::FrameId::parse(&f.id)
-                .ok_or_else(|| issgeo::Error::no_data(format!("'{}' is not a photo ID", f.id)))?;
-            Ok(issgeo::gcp::read_points(&exp.points(&id))?.enabled_gcps())
-        })?;
+    let frame_id = |f: &issgeo::simulate::FrameTruth| {
+        issgeo::pipeline::FrameId::parse(&f.id)
+            .ok_or_else(|| issgeo::Error::no_data(format!("'{}' is not a photo ID", f.id)))
+    };
+    let report = issgeo::eval::evaluate_truth_with_pointing(
+        &truth,
+        &issgeo::eval::EvalOptions::default(),
+        |f| Ok(issgeo::gcp::read_points(&exp.points(&frame_id(f)?))?.enabled_gcps()),
+        |f| {
+            let path = exp.camera_json(&frame_id(f)?);
+            if !path.is_file() {
+                return Err(issgeo::Error::no_data(format!(
+                    "{} does not exist",
+                    path.display()
+                )));
+            }
+            Ok(issgeo::pipeline::stages::FrameCamera::load(&path)?
+                .camera()
+                .rot_cam_to_ecef)
+        },
+    )?;
     print!("{report}");
     let out = exp.root.join("eval.json");
     report.write_json(&out)?;
