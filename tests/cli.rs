@@ -165,3 +165,92 @@ fn render_writes_png_and_latlon_geotiff_readable_by_gdal() {
     // The top rows look past the limb: off-Earth is NaN.
     assert!(lat.data()[320].is_nan() || lat.data()[320] > la);
 }
+
+/// `issgeo synth OUT --scenes N` on the bundled fixtures (the north-Italy
+/// cut of the regional crop, the bundled global texture and TLE slice):
+/// one experiment folder per scene with only a mission and a TLE file in
+/// exp.toml, photos, truth and a contact sheet; the hand-aimed options are
+/// refused with it; a second run gives the same bytes.
+#[test]
+fn synth_scenes_writes_default_experiments_and_is_reproducible() {
+    let dir = tempfile::tempdir().unwrap();
+    let crop = data("textures/BlackMarble_VIIRS_z8_north_italy_0.005deg.jpg");
+    let global = data("textures/BlackMarble_VIIRS_4096x2048.jpg");
+    let tle = data("tle/iss_25544_2017-01-21_2017-02-02_spacetrack.txt");
+    let args = |out: &str| -> Vec<String> {
+        [
+            "synth",
+            out,
+            "--scenes",
+            "2",
+            "--seed",
+            "4",
+            "--photo-texture",
+            crop.to_str().unwrap(),
+            "--photo-texture-bounds",
+            "7,43,13,46.5",
+            "--global-texture",
+            global.to_str().unwrap(),
+            "--tle",
+            tle.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let run = |out: &str| {
+        let a = args(out);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        run_issgeo(&a, dir.path())
+    };
+    let o = run("a");
+    assert!(o.success, "{}", o.stderr);
+    for s in ["scene_000", "scene_001"] {
+        let exp = dir.path().join("a").join(s);
+        let toml = std::fs::read_to_string(exp.join("exp.toml")).unwrap();
+        let body: Vec<&str> = toml
+            .lines()
+            .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+            .collect();
+        assert_eq!(
+            body,
+            [
+                "[experiment]",
+                "mission = \"ISS998\"",
+                "[orbit]",
+                "tle = [\"iss.tle\"]"
+            ],
+            "{toml}"
+        );
+        let truth: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(exp.join("truth.json")).unwrap())
+                .unwrap();
+        let frames = truth["frames"].as_array().unwrap();
+        assert!((1..=3).contains(&frames.len()));
+        for f in frames {
+            assert!(exp.join(f["file"].as_str().unwrap()).is_file());
+            assert!(f["lens"]["k2"].is_number(), "{f}");
+        }
+        assert_eq!(truth["scene"]["params"]["region"], "custom");
+        assert!(std::fs::metadata(exp.join("iss.tle")).unwrap().len() > 100);
+    }
+    assert!(dir.path().join("a/contact.png").is_file());
+    assert!(o.stdout.contains("scene   1"), "{}", o.stdout);
+    let o = run("b");
+    assert!(o.success, "{}", o.stderr);
+    for f in ["scene_001/truth.json", "scene_000/exp.toml", "contact.png"] {
+        assert_eq!(
+            std::fs::read(dir.path().join("a").join(f)).unwrap(),
+            std::fs::read(dir.path().join("b").join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    // Hand-aimed options do not mix with random scenes.
+    let o = run_issgeo(&["synth", "c", "--scenes", "1", "--yaw", "10"], dir.path());
+    assert!(!o.success && o.stderr.contains("--yaw"), "{}", o.stderr);
+    let o = run_issgeo(
+        &["synth", "c", "--scenes", "1", "--region", "atlantis"],
+        dir.path(),
+    );
+    assert!(!o.success && o.stderr.contains("atlantis"), "{}", o.stderr);
+}

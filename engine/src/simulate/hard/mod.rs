@@ -348,6 +348,215 @@ fn anchor_ground(cam: &TrueCamera, earth: &EarthModel) -> Option<DVec3> {
     })
 }
 
+/// What every frame of a scene shares: stars, structure, clouds, noises.
+struct SceneContext {
+    stars: StarField,
+    structure: Vec<StructurePolygon>,
+    clouds: Option<CloudField>,
+    lamps: noise::Noise,
+    detail: noise::Noise,
+}
+
+impl SceneContext {
+    fn new(g: &HardGenerator<'_>, plan: &ScenePlan) -> Result<SceneContext> {
+        let p = &plan.params;
+        let seed = p.seed;
+        let structure = match p.structure_corner {
+            Some(c) => structure_polygons(
+                hash2(seed, 0x155),
+                c,
+                p.width_px as f64 / p.height_px as f64,
+            ),
+            None => Vec::new(),
+        };
+        // The cloud cover is that of the first frame's ground.
+        let clouds = match p.clouds {
+            Some(c) => {
+                let s = g.eph.state_at(plan.time.start_utc, g.max_gap)?;
+                let cam = scene_camera(p, &g.earth, s.pos_ecef_m, s.vel_ecef_m_s)?;
+                Some(CloudField::new(
+                    hash2(seed, 0xC10D),
+                    c.scale_km * 1000.0,
+                    c.tau_max,
+                    &ground_samples(&cam, &g.earth),
+                    c.cover,
+                ))
+            }
+            None => None,
+        };
+        Ok(SceneContext {
+            stars: StarField::new(hash2(seed, 0x57A2), p.stars as usize, p.exposure_s),
+            structure,
+            clouds,
+            lamps: noise::Noise::new(hash2(seed, 0x1A3B)),
+            detail: noise::Noise::new(hash2(seed, 0x1A3C)),
+        })
+    }
+}
+
+/// One rendered frame of a scene: the photo and its truth.
+#[derive(Clone, Debug)]
+pub struct RenderedFrame {
+    pub image: image::RgbImage,
+    pub truth: FrameTruth,
+    pub extra: HardFrame,
+}
+
+impl<'a> HardGenerator<'a> {
+    /// Render frame `k` of a planned scene from `texture` (no file written).
+    pub fn render_frame(
+        &self,
+        plan: &ScenePlan,
+        texture: &PhotoTexture,
+        k: usize,
+    ) -> Result<RenderedFrame> {
+        if k >= plan.params.frames {
+            return Err(Error::param(
+                "frame",
+                format!("{k} is not below the scene's {} frames", plan.params.frames),
+            ));
+        }
+        let ctx = SceneContext::new(self, plan)?;
+        render_one(self, plan, texture, &ctx, k)
+    }
+}
+
+fn render_one(
+    g: &HardGenerator<'_>,
+    plan: &ScenePlan,
+    texture: &PhotoTexture,
+    ctx: &SceneContext,
+    k: usize,
+) -> Result<RenderedFrame> {
+    let p = &plan.params;
+    let earth = g.earth;
+    let intrinsics = scene_intrinsics(p)?;
+    let seed = p.seed;
+    let id = frame_id(plan.index, k);
+    let t = plan.time.start_utc + seconds(k as f64 * p.interval_s);
+    let state = g.eph.state_at(t, g.max_gap)?;
+    let cam = scene_camera(p, &earth, state.pos_ecef_m, state.vel_ecef_m_s)?;
+    let flashes = match p.lightning_max_flashes {
+        Some(m) => pick_flashes(
+            hash2(seed, 0xF1A5 + k as u64),
+            m,
+            &cam,
+            &earth,
+            ctx.clouds.as_ref(),
+        ),
+        None => Vec::new(),
+    };
+    let shading = FrameShading {
+        cam,
+        earth,
+        texture,
+        clouds: ctx.clouds.as_ref(),
+        moon: p.moon,
+        led_share: p.led_share,
+        airglow: p.airglow,
+        flashes: &flashes,
+        lamps: ctx.lamps.clone(),
+        detail: ctx.detail.clone(),
+        focal_px: intrinsics.focal_px(),
+    };
+    let mut layers = shade_frame(&shading);
+    let stars_drawn = add_stars(
+        &mut layers,
+        &ctx.stars,
+        &cam,
+        &earth,
+        crate::orbit::gmst_rad(t),
+    );
+    // The ground's smear: where the anchor point moves in the image between
+    // the start and the end of the exposure (centred on t).
+    let motion = match anchor_ground(&cam, &earth) {
+        Some(gp) => {
+            let at = |dt: f64| -> Option<(f64, f64)> {
+                let s = g.eph.state_at(t + seconds(dt), g.max_gap).ok()?;
+                scene_camera(p, &earth, s.pos_ecef_m, s.vel_ecef_m_s)
+                    .ok()?
+                    .project_ecef(gp)
+            };
+            match (at(-0.5 * p.exposure_s), at(0.5 * p.exposure_s)) {
+                (Some(a), Some(b)) => (b.0 - a.0, b.1 - a.1),
+                _ => (0.0, 0.0),
+            }
+        }
+        None => (0.0, 0.0),
+    };
+    let image = develop(
+        &layers,
+        &Develop {
+            params: p,
+            motion_px: motion,
+            structure: &ctx.structure,
+            frame_seed: hash2(seed, 0xF0 + k as u64),
+            principal_px: (
+                0.5 * p.width_px as f64 + p.lens.principal_dx_px,
+                0.5 * p.height_px as f64 + p.lens.principal_dy_px,
+            ),
+            focal_px: intrinsics.focal_px(),
+        },
+    );
+    let hits: Vec<usize> = (0..layers.lat_rad.len())
+        .filter(|&i| !layers.lat_rad[i].is_nan())
+        .collect();
+    let n_hit = hits.len().max(1) as f64;
+    let in_crop = hits
+        .iter()
+        .filter(|&&i| texture.crop_weight(layers.lat_rad[i], layers.lon_rad[i]) >= 1.0)
+        .count();
+    let cloudy = hits.iter().filter(|&&i| layers.tau[i] > 0.1).count();
+    let centre_ray = cam.ray_dir_ecef(0.5 * p.width_px as f64, 0.5 * p.height_px as f64);
+    let pp_angle = centre_ray
+        .dot(cam.camera.forward_ecef())
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees();
+    let sub = earth.to_geodetic(state.pos_ecef_m);
+    let rc = cam.camera.rot_cam_to_ecef;
+    let truth = FrameTruth {
+        id: id.clone(),
+        file: format!("raw/{id}.JPG"),
+        time_utc: t,
+        exif_time_utc: round_to_ms(t),
+        tle_epoch_utc: state.tle_epoch,
+        position_ecef_m: state.pos_ecef_m.to_array(),
+        velocity_ecef_m_s: state.vel_ecef_m_s.to_array(),
+        rot_cam_to_ecef_cols: [
+            rc.x_axis.to_array(),
+            rc.y_axis.to_array(),
+            rc.z_axis.to_array(),
+        ],
+        intrinsics: cam.camera.intrinsics,
+        pointing: Pointing::from_degrees(
+            p.yaw_deg,
+            p.pitch_deg,
+            p.roll_deg,
+            OrientationMode::North,
+        ),
+        subpoint_lat_deg: sub.lat_deg(),
+        subpoint_lon_deg: sub.lon_deg(),
+        alt_km: sub.height_m / 1000.0,
+        earth_fraction: hits.len() as f64 / layers.lat_rad.len().max(1) as f64,
+        lens: Some(p.lens),
+    };
+    let extra = HardFrame {
+        id,
+        flashes,
+        motion_px: [motion.0, motion.1],
+        crop_fraction: in_crop as f64 / n_hit,
+        cloud_fraction: cloudy as f64 / n_hit,
+        stars_drawn,
+        principal_point_angle_deg: pp_angle,
+    };
+    Ok(RenderedFrame {
+        image,
+        truth,
+        extra,
+    })
+}
+
 fn render_scene(
     g: &HardGenerator<'_>,
     plan: &ScenePlan,
@@ -357,161 +566,26 @@ fn render_scene(
 ) -> Result<Truth> {
     let p = &plan.params;
     let earth = g.earth;
-    let intrinsics = scene_intrinsics(p)?;
     let seed = p.seed;
-    let stars = StarField::new(hash2(seed, 0x57A2), p.stars as usize, p.exposure_s);
-    let structure = match p.structure_corner {
-        Some(c) => structure_polygons(
-            hash2(seed, 0x155),
-            c,
-            p.width_px as f64 / p.height_px as f64,
-        ),
-        None => Vec::new(),
-    };
+    let ctx = SceneContext::new(g, plan)?;
     std::fs::create_dir_all(out_dir.join("raw")).map_err(|e| Error::io(out_dir.join("raw"), e))?;
-    let mut clouds: Option<CloudField> = None;
-    let lamp_noise = noise::Noise::new(hash2(seed, 0x1A3B));
-    let detail_noise = noise::Noise::new(hash2(seed, 0x1A3C));
     let mut frames = Vec::new();
     let mut extras = Vec::new();
     for k in 0..p.frames {
-        let id = frame_id(plan.index, k);
-        let t = plan.time.start_utc + seconds(k as f64 * p.interval_s);
-        let state = g.eph.state_at(t, g.max_gap)?;
-        let cam = scene_camera(p, &earth, state.pos_ecef_m, state.vel_ecef_m_s)?;
-        if k == 0
-            && let Some(c) = p.clouds
-        {
-            clouds = Some(CloudField::new(
-                hash2(seed, 0xC10D),
-                c.scale_km * 1000.0,
-                c.tau_max,
-                &ground_samples(&cam, &earth),
-                c.cover,
-            ));
-        }
-        let flashes = match p.lightning_max_flashes {
-            Some(m) => pick_flashes(
-                hash2(seed, 0xF1A5 + k as u64),
-                m,
-                &cam,
-                &earth,
-                clouds.as_ref(),
-            ),
-            None => Vec::new(),
-        };
-        let shading = FrameShading {
-            cam,
-            earth,
-            texture,
-            clouds: clouds.as_ref(),
-            moon: p.moon,
-            led_share: p.led_share,
-            airglow: p.airglow,
-            flashes: &flashes,
-            lamps: lamp_noise.clone(),
-            detail: detail_noise.clone(),
-            focal_px: intrinsics.focal_px(),
-        };
-        let mut layers = shade_frame(&shading);
-        let stars_drawn = add_stars(&mut layers, &stars, &cam, &earth, crate::orbit::gmst_rad(t));
-        // The ground's smear: where the anchor point moves in the image
-        // between the start and the end of the exposure (centred on t).
-        let motion = match anchor_ground(&cam, &earth) {
-            Some(gp) => {
-                let at = |dt: f64| -> Option<(f64, f64)> {
-                    let s = g.eph.state_at(t + seconds(dt), g.max_gap).ok()?;
-                    scene_camera(p, &earth, s.pos_ecef_m, s.vel_ecef_m_s)
-                        .ok()?
-                        .project_ecef(gp)
-                };
-                match (at(-0.5 * p.exposure_s), at(0.5 * p.exposure_s)) {
-                    (Some(a), Some(b)) => (b.0 - a.0, b.1 - a.1),
-                    _ => (0.0, 0.0),
-                }
-            }
-            None => (0.0, 0.0),
-        };
-        let img = develop(
-            &layers,
-            &Develop {
-                params: p,
-                motion_px: motion,
-                structure: &structure,
-                frame_seed: hash2(seed, 0xF0 + k as u64),
-                principal_px: (
-                    0.5 * p.width_px as f64 + p.lens.principal_dx_px,
-                    0.5 * p.height_px as f64 + p.lens.principal_dy_px,
-                ),
-                focal_px: intrinsics.focal_px(),
-            },
-        );
-        let exif_time_utc = round_to_ms(t);
+        let f = render_one(g, plan, texture, &ctx, k)?;
         let fields = ExifFields {
             make: p.make.clone(),
             model: p.model.clone(),
-            time_utc: exif_time_utc,
+            time_utc: f.truth.exif_time_utc,
             utc_offset_s: None,
             focal_mm: p.focal_mm,
             width_px: p.width_px,
             height_px: p.height_px,
         };
-        let bytes = encode_jpeg_with_exif(&img, p.jpeg_quality, &fields)?;
-        let file = format!("raw/{id}.JPG");
-        crate::io::write_bytes_atomic(&out_dir.join(&file), &bytes)?;
-
-        let hits: Vec<usize> = (0..layers.lat_rad.len())
-            .filter(|&i| !layers.lat_rad[i].is_nan())
-            .collect();
-        let n_hit = hits.len().max(1) as f64;
-        let in_crop = hits
-            .iter()
-            .filter(|&&i| texture.crop_weight(layers.lat_rad[i], layers.lon_rad[i]) >= 1.0)
-            .count();
-        let cloudy = hits.iter().filter(|&&i| layers.tau[i] > 0.1).count();
-        let centre_ray = cam.ray_dir_ecef(0.5 * p.width_px as f64, 0.5 * p.height_px as f64);
-        let pp_angle = centre_ray
-            .dot(cam.camera.forward_ecef())
-            .clamp(-1.0, 1.0)
-            .acos()
-            .to_degrees();
-        let sub = earth.to_geodetic(state.pos_ecef_m);
-        let rc = cam.camera.rot_cam_to_ecef;
-        frames.push(FrameTruth {
-            id: id.clone(),
-            file,
-            time_utc: t,
-            exif_time_utc,
-            tle_epoch_utc: state.tle_epoch,
-            position_ecef_m: state.pos_ecef_m.to_array(),
-            velocity_ecef_m_s: state.vel_ecef_m_s.to_array(),
-            rot_cam_to_ecef_cols: [
-                rc.x_axis.to_array(),
-                rc.y_axis.to_array(),
-                rc.z_axis.to_array(),
-            ],
-            intrinsics: cam.camera.intrinsics,
-            pointing: Pointing::from_degrees(
-                p.yaw_deg,
-                p.pitch_deg,
-                p.roll_deg,
-                OrientationMode::North,
-            ),
-            subpoint_lat_deg: sub.lat_deg(),
-            subpoint_lon_deg: sub.lon_deg(),
-            alt_km: sub.height_m / 1000.0,
-            earth_fraction: hits.len() as f64 / layers.lat_rad.len().max(1) as f64,
-            lens: Some(p.lens),
-        });
-        extras.push(HardFrame {
-            id,
-            flashes,
-            motion_px: [motion.0, motion.1],
-            crop_fraction: in_crop as f64 / n_hit,
-            cloud_fraction: cloudy as f64 / n_hit,
-            stars_drawn,
-            principal_point_angle_deg: pp_angle,
-        });
+        let bytes = encode_jpeg_with_exif(&f.image, p.jpeg_quality, &fields)?;
+        crate::io::write_bytes_atomic(&out_dir.join(&f.truth.file), &bytes)?;
+        frames.push(f.truth);
+        extras.push(f.extra);
     }
     let spec = TimelapseSpec {
         start_utc: plan.time.start_utc,
@@ -558,8 +632,8 @@ fn render_scene(
             global_texture: global_texture.to_path_buf(),
             feather_deg: texture.feather_deg(),
             time: plan.time,
-            cloud_threshold: clouds.as_ref().map(|c| c.threshold),
-            structure,
+            cloud_threshold: ctx.clouds.as_ref().map(|c| c.threshold),
+            structure: ctx.structure,
             frames: extras,
         })),
     };

@@ -16,16 +16,22 @@ use super::shade::Layers;
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StructurePolygon {
+    /// A quad: base corner, along the length to the tip, across, back.
     pub vertices: Vec<[f64; 2]>,
     /// For each edge (vertex k to k + 1), the radiance of its lit rim (0 = dark).
     pub rim: Vec<f64>,
-    /// Radiance of the face (dim, lit by the Earth and the Moon).
-    pub face: f64,
+    /// Linear RGB radiance of the face (dim, lit by the Earth and the Moon).
+    pub face: [f64; 3],
+    /// Solar-array cells: the number of cells along and across the quad,
+    /// separated by brighter frame lines (`None`: a plain face).
+    pub cells: Option<[u32; 2]>,
 }
 
 /// ISS structure entering the frame from `corner` (0 top-left, 1 top-right,
-/// 2 bottom-right, 3 bottom-left): one to three long quads (truss, radiator,
-/// solar-array edge) reaching 15–40 % into the frame.
+/// 2 bottom-right, 3 bottom-left): one to three quads — a grey truss, a
+/// solar array (dark blue cells in a lighter frame) or a gold-blanketed
+/// module, the first always one of the last two — reaching 15–60 % into
+/// the frame.
 pub fn structure_polygons(seed: u64, corner: u8, aspect: f64) -> Vec<StructurePolygon> {
     let mut r = Rng::new(seed);
     let n = r.int(1, 3);
@@ -40,25 +46,32 @@ pub fn structure_polygons(seed: u64, corner: u8, aspect: f64) -> Vec<StructurePo
         if sy > 0.0 { 0.0 } else { 1.0 },
     );
     (0..n)
-        .map(|_| {
+        .map(|k| {
+            // The first piece is a large one (an array or a module).
+            let kind = if k == 0 { r.int(1, 2) } else { r.int(0, 2) };
             // A quad from outside the corner towards the inside, at an angle
             // between the two frame edges.
             let angle = r.range(0.1, 1.45);
-            let reach = r.range(0.2, 0.5);
-            let width = r.range(0.04, 0.14);
-            let start = r.range(-0.15, 0.05);
+            // How far it reaches into the frame, and its width.
+            let (inward, width) = match kind {
+                0 => (r.range(0.25, 0.55), r.range(0.03, 0.08)),
+                1 => (r.range(0.3, 0.6), r.range(0.12, 0.28)),
+                _ => (r.range(0.15, 0.35), r.range(0.08, 0.18)),
+            };
+            let start = r.range(-0.2, 0.0);
+            let reach = inward - start;
             let (dx, dy) = (angle.cos(), angle.sin() * aspect);
             let norm = dx.hypot(dy);
             let (dx, dy) = (dx / norm, dy / norm);
             let (nx, ny) = (-dy, dx);
-            let shift = r.range(0.0, 0.25);
-            let base = [
-                ox + sx * (start * dx + shift * nx),
-                oy + sy * (start * dy + shift * ny),
-            ];
+            // It enters through one of the two frame edges at the corner,
+            // up to 30 % of the frame away from it.
+            let e = r.range(0.0, 0.3);
+            let (ex, ey) = if r.chance(0.5) { (e, 0.0) } else { (0.0, e) };
+            let base = [ox + sx * (ex + start * dx), oy + sy * (ey + start * dy)];
             let tip = [base[0] + sx * reach * dx, base[1] + sy * reach * dy];
             let half = 0.5 * width;
-            let taper = r.range(0.6, 1.0);
+            let taper = if kind == 1 { 1.0 } else { r.range(0.6, 1.0) };
             let vertices = vec![
                 [base[0] + sx * half * nx, base[1] + sy * half * ny],
                 [
@@ -80,10 +93,20 @@ pub fn structure_polygons(seed: u64, corner: u8, aspect: f64) -> Vec<StructurePo
                     }
                 })
                 .collect();
+            let level = r.range(0.004, 0.03);
+            let (face, cells) = match kind {
+                0 => ([level, level, 1.05 * level], None),
+                1 => (
+                    [0.45 * level, 0.55 * level, 0.9 * level],
+                    Some([r.int(6, 16) as u32, r.int(2, 5) as u32]),
+                ),
+                _ => ([1.6 * level, 1.15 * level, 0.55 * level], None),
+            };
             StructurePolygon {
                 vertices,
                 rim,
-                face: r.range(0.004, 0.03),
+                face,
+                cells,
             }
         })
         .collect()
@@ -114,11 +137,12 @@ fn segment_distance(a: [f64; 2], b: [f64; 2], x: f64, y: f64) -> f64 {
     (x - a[0] - t * vx).hypot(y - a[1] - t * vy)
 }
 
-/// Coverage (0…1, 4×4 samples per pixel) and premultiplied radiance of the
-/// structure, at the image's pixel size; rims are 1.5 px wide.
-fn rasterise(polys: &[StructurePolygon], w: usize, h: usize) -> (Vec<f32>, Vec<f32>) {
+/// Coverage (0…1, 4×4 samples per pixel) and premultiplied linear-RGB
+/// radiance of the structure, at the image's pixel size; rims and
+/// solar-array frame lines are 1.5 px wide.
+fn rasterise(polys: &[StructurePolygon], w: usize, h: usize) -> (Vec<f32>, [Vec<f32>; 3]) {
     let mut alpha = vec![0f32; w * h];
-    let mut light = vec![0f32; w * h];
+    let mut light = [vec![0f32; w * h], vec![0f32; w * h], vec![0f32; w * h]];
     let (wf, hf) = (w as f64, h as f64);
     for p in polys {
         let px: Vec<[f64; 2]> = p.vertices.iter().map(|v| [v[0] * wf, v[1] * hf]).collect();
@@ -131,10 +155,28 @@ fn rasterise(polys: &[StructurePolygon], w: usize, h: usize) -> (Vec<f32>, Vec<f
         }
         let (c0, c1) = ((x0.floor().max(0.0)) as usize, (x1.ceil().min(wf)) as usize);
         let (r0, r1) = ((y0.floor().max(0.0)) as usize, (y1.ceil().min(hf)) as usize);
+        // Local axes of the quad for the cells: along (0 → 1), across (0 → 3).
+        let along = [px[1][0] - px[0][0], px[1][1] - px[0][1]];
+        let across = [px[3][0] - px[0][0], px[3][1] - px[0][1]];
+        let la2 = (along[0] * along[0] + along[1] * along[1]).max(1e-9);
+        let lc2 = (across[0] * across[0] + across[1] * across[1]).max(1e-9);
+        let cell_line = |x: f64, y: f64| -> bool {
+            let Some([na, nc]) = p.cells else {
+                return false;
+            };
+            let (dx, dy) = (x - px[0][0], y - px[0][1]);
+            let u = (dx * along[0] + dy * along[1]) / la2 * na as f64;
+            let v = (dx * across[0] + dy * across[1]) / lc2 * nc as f64;
+            let (du, dv) = (u - u.round(), v - v.round());
+            // Lines 1.5 px wide: the cell sizes in pixels.
+            let (cu, cv) = (la2.sqrt() / na as f64, lc2.sqrt() / nc as f64);
+            du.abs() * cu < 0.75 || dv.abs() * cv < 0.75
+        };
         for row in r0..r1 {
             for col in c0..c1 {
                 let mut cover = 0u32;
                 let mut rim = 0f64;
+                let mut lines = 0u32;
                 for sy in 0..4 {
                     for sx in 0..4 {
                         let (x, y) = (
@@ -143,6 +185,7 @@ fn rasterise(polys: &[StructurePolygon], w: usize, h: usize) -> (Vec<f32>, Vec<f
                         );
                         if inside(&px, x, y) {
                             cover += 1;
+                            lines += cell_line(x, y) as u32;
                             for (k, &rv) in p.rim.iter().enumerate() {
                                 if rv > 0.0
                                     && segment_distance(px[k], px[(k + 1) % px.len()], x, y) < 1.5
@@ -157,12 +200,17 @@ fn rasterise(polys: &[StructurePolygon], w: usize, h: usize) -> (Vec<f32>, Vec<f
                     continue;
                 }
                 let a = cover as f32 / 16.0;
-                // A gentle gradient along the frame makes the face less flat.
-                let shade = p.face * (0.7 + 0.6 * (col as f64 / wf));
+                // A gentle gradient across the frame makes the face less flat;
+                // frame lines of an array are three times the cells' light.
+                let shade =
+                    (0.7 + 0.6 * (col as f64 / wf)) * (1.0 + 2.0 * lines as f64 / cover as f64);
                 let i = row * w + col;
                 let prev = alpha[i];
                 alpha[i] = prev + a * (1.0 - prev);
-                light[i] = light[i] * (1.0 - a) + a * (shade.max(rim) as f32);
+                for c in 0..3 {
+                    let v = (p.face[c] * shade).max(rim);
+                    light[c][i] = light[c][i] * (1.0 - a) + a * v as f32;
+                }
             }
         }
     }
@@ -361,14 +409,19 @@ pub fn develop(layers: &Layers, d: &Develop<'_>) -> image::RgbImage {
     let (w, h) = (layers.width, layers.height);
     let p = d.params;
     let (alpha, light) = if d.structure.is_empty() {
-        (Vec::new(), Vec::new())
+        (Vec::new(), [Vec::new(), Vec::new(), Vec::new()])
     } else {
         let (a, l) = rasterise(d.structure, w, h);
-        // The structure is close to the lens: far out of focus.
-        let sigma = 1.0 + 0.002 * w as f64;
+        // The structure is close to the lens: out of focus.
+        let sigma = 0.8 + 0.0015 * w as f64;
+        let [l0, l1, l2] = l;
         (
             gaussian_blur(&a, w, h, sigma),
-            gaussian_blur(&l, w, h, sigma),
+            [
+                gaussian_blur(&l0, w, h, sigma),
+                gaussian_blur(&l1, w, h, sigma),
+                gaussian_blur(&l2, w, h, sigma),
+            ],
         )
     };
     let halo_r = ((0.004 * w as f64).round() as usize).max(2);
@@ -381,7 +434,7 @@ pub fn develop(layers: &Layers, d: &Develop<'_>) -> image::RgbImage {
                 .map(|(g, s)| g + s)
                 .collect();
             if !alpha.is_empty() {
-                for ((v, a), l) in v.iter_mut().zip(&alpha).zip(&light) {
+                for ((v, a), l) in v.iter_mut().zip(&alpha).zip(&light[c]) {
                     *v = *v * (1.0 - a) + l;
                 }
             }
@@ -482,20 +535,25 @@ mod tests {
 
     #[test]
     fn structure_enters_from_its_corner() {
-        for corner in 0..4u8 {
-            let polys = structure_polygons(5 + corner as u64, corner, 1.5);
+        let mut total = 0.0;
+        for seed in 0..40u64 {
+            let corner = (seed % 4) as u8;
+            let polys = structure_polygons(seed, corner, 1.5);
             let (a, _) = rasterise(&polys, 150, 100);
             let covered = a.iter().filter(|&&v| v > 0.5).count();
             assert!(
-                covered > 100 && covered < 150 * 100 / 2,
-                "corner {corner}: {covered}"
+                covered > 20 && covered < 150 * 100 / 2,
+                "seed {seed}, corner {corner}: {covered}"
             );
+            total += covered as f64 / (150.0 * 100.0);
             // Most of the structure lies in the corner's quadrant.
             let (qx, qy) = ([0, 1, 1, 0][corner as usize], [0, 0, 1, 1][corner as usize]);
             let in_q = (0..150 * 100)
                 .filter(|&i| a[i] > 0.5 && (i % 150) / 75 == qx && (i / 150) / 50 == qy)
                 .count();
-            assert!(in_q * 2 > covered, "corner {corner}: {in_q} of {covered}");
+            assert!(in_q * 2 > covered, "seed {seed}: {in_q} of {covered}");
         }
+        let mean = total / 40.0;
+        assert!(mean > 0.03 && mean < 0.25, "mean cover {mean}");
     }
 }

@@ -98,7 +98,7 @@ impl CloudField {
                 * self
                     .texture
                     .fbm(p_ecef_m / fine, octaves_for(fine, footprint_m, 4), 0.6);
-        self.tau_max * c * (0.35 + 0.9 * texture)
+        self.tau_max * c * (0.15 + 1.3 * texture * texture)
     }
 
     /// Clouds of `seed` covering `cover` of the ground points `samples`
@@ -174,7 +174,7 @@ impl StarField {
             let s = (1.0 - z * z).max(0.0).sqrt();
             dirs_inertial.push(DVec3::new(s * a.cos(), s * a.sin(), z));
             let mag = 1.0 + 6.5 * r.uniform().powf(0.35);
-            flux.push((1.5 * 10f64.powf(-0.4 * (mag - 1.0)) * exposure_s / 0.05) as f32);
+            flux.push((6.0 * 10f64.powf(-0.4 * (mag - 1.0)) * exposure_s / 0.05) as f32);
             let t = r.uniform() as f32;
             colour.push([0.85 + 0.3 * t, 0.95 + 0.05 * t, 1.2 - 0.35 * t]);
         }
