@@ -311,8 +311,9 @@ pub fn evaluate_truth(
 
 /// [`evaluate_truth`] and the pointing error of every frame: `camera_for`
 /// gives a frame's fitted camera-to-ECEF rotation (typically from the
-/// match stage's `gcps/<id>_camera.json`); a frame for which it fails has
-/// no camera and counts as failed ([`PointingSummary`]).
+/// match stage's `gcps/<id>_camera.json` or the orient stage's
+/// `orient/<id>.json`); a frame for which it fails has no camera and counts
+/// as failed ([`PointingSummary`]).
 ///
 /// # Errors
 /// Only invalid options.
@@ -327,27 +328,63 @@ pub fn evaluate_truth_with_pointing(
         .frames
         .iter()
         .map(|f| match camera_for(f) {
-            Ok(r) => match rotation_angle_rad(r, f.camera().rot_cam_to_ecef) {
-                Some(a) => FramePointing {
-                    id: f.id.clone(),
-                    error_deg: Some(a.to_degrees()),
-                    reason: None,
-                },
-                None => FramePointing {
-                    id: f.id.clone(),
-                    error_deg: None,
-                    reason: Some("the fitted camera's rotation is not a rotation".into()),
-                },
-            },
+            Ok(r) => frame_pointing_error(f, r),
             Err(e) => FramePointing {
                 id: f.id.clone(),
                 error_deg: None,
+                centred_error_deg: None,
+                boresight_error_deg: None,
                 reason: Some(e.to_string()),
             },
         })
         .collect();
     report.pointing = Some(PointingSummary::new(frames));
     Ok(report)
+}
+
+/// The pointing error of a fitted camera-to-ECEF rotation `found` (the
+/// pipeline's model: no principal-point offset, so its optical axis goes
+/// through the image centre) against frame `f`'s truth: the rotation
+/// angle to the true rotation, to the *centred* truth (the true rotation
+/// turned by the least rotation that takes its optical axis onto the ray
+/// of the image centre — what a camera model without a principal point
+/// can reach; it differs from the truth by the principal-point angle of a
+/// hard frame), and the angle between the two rays of the image centre.
+pub fn frame_pointing_error(f: &crate::simulate::FrameTruth, found: glam::DMat3) -> FramePointing {
+    let truth = f.true_camera();
+    let r_true = truth.camera.rot_cam_to_ecef;
+    let k = &truth.camera.intrinsics;
+    let centre_true = truth.ray_dir_ecef(0.5 * k.width_px as f64, 0.5 * k.height_px as f64);
+    let axis_true = r_true * glam::DVec3::NEG_Z;
+    let centred =
+        glam::DMat3::from_quat(glam::DQuat::from_rotation_arc(axis_true, centre_true)) * r_true;
+    let centre_found = found * glam::DVec3::NEG_Z;
+    match (
+        rotation_angle_rad(found, r_true),
+        rotation_angle_rad(found, centred),
+    ) {
+        (Some(a), Some(c)) => FramePointing {
+            id: f.id.clone(),
+            error_deg: Some(a.to_degrees()),
+            centred_error_deg: Some(c.to_degrees()),
+            boresight_error_deg: Some(
+                centre_found
+                    .normalize()
+                    .dot(centre_true)
+                    .clamp(-1.0, 1.0)
+                    .acos()
+                    .to_degrees(),
+            ),
+            reason: None,
+        },
+        _ => FramePointing {
+            id: f.id.clone(),
+            error_deg: None,
+            centred_error_deg: None,
+            boresight_error_deg: None,
+            reason: Some("the fitted camera's rotation is not a rotation".into()),
+        },
+    }
 }
 
 /// The angle of the rotation that takes `b` to `a` (both camera-to-ECEF),
@@ -376,28 +413,41 @@ pub fn rotation_angle_rad(a: glam::DMat3, b: glam::DMat3) -> Option<f64> {
     )
 }
 
-/// A frame's pointing error against the truth.
+/// A frame's pointing error against the truth (see [`frame_pointing_error`]).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FramePointing {
     pub id: String,
     /// Angle between the fitted and the true camera rotation, degrees;
     /// `None` when the frame has no fitted camera.
     pub error_deg: Option<f64>,
+    /// Angle between the fitted rotation and the centred truth, degrees.
+    #[serde(default)]
+    pub centred_error_deg: Option<f64>,
+    /// Angle between the fitted and the true rays of the image centre, degrees.
+    #[serde(default)]
+    pub boresight_error_deg: Option<f64>,
     /// Why there is no error (no camera file, not a rotation…).
     pub reason: Option<String>,
 }
 
-/// Pointing errors of every frame and the share within
+/// Pointing errors of every frame and the shares within
 /// [`POINTING_OK_DEG`]; a frame without a camera counts as failed.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PointingSummary {
     pub threshold_deg: f64,
     pub frames: Vec<FramePointing>,
-    /// Frames with a fitted camera, and within the threshold.
+    /// Frames with a fitted camera, and within the threshold (rotation
+    /// error against the truth).
     pub with_camera: usize,
     pub within_threshold: usize,
     /// `within_threshold / frames` (0 for no frame).
     pub share_within_threshold: f64,
+    /// Frames whose error against the centred truth, and whose boresight
+    /// error, are within the threshold.
+    #[serde(default)]
+    pub centred_within_threshold: usize,
+    #[serde(default)]
+    pub boresight_within_threshold: usize,
     /// Median error over the frames with a camera.
     pub median_error_deg: Option<f64>,
 }
@@ -410,6 +460,12 @@ impl PointingSummary {
         let mut errs: Vec<f64> = frames.iter().filter_map(|f| f.error_deg).collect();
         errs.sort_by(f64::total_cmp);
         let within = errs.iter().filter(|&&e| e <= POINTING_OK_DEG).count();
+        let count = |g: fn(&FramePointing) -> Option<f64>| {
+            frames
+                .iter()
+                .filter(|f| g(f).is_some_and(|e| e <= POINTING_OK_DEG))
+                .count()
+        };
         let n = frames.len();
         PointingSummary {
             threshold_deg: POINTING_OK_DEG,
@@ -420,6 +476,8 @@ impl PointingSummary {
             } else {
                 within as f64 / n as f64
             },
+            centred_within_threshold: count(|f| f.centred_error_deg),
+            boresight_within_threshold: count(|f| f.boresight_error_deg),
             median_error_deg: Stats::of(&errs).median_m,
             frames,
         }
@@ -575,13 +633,20 @@ impl std::fmt::Display for EvalReport {
             writeln!(f, "{:<24} skipped: {}", s.id, s.reason)?;
         }
         if let Some(p) = &self.pointing {
-            writeln!(f, "{:<24} {:>16}", "frame", "pointing_err_deg")?;
+            writeln!(
+                f,
+                "{:<24} {:>16} {:>12} {:>12}",
+                "frame", "pointing_err_deg", "centred_deg", "boresight_deg"
+            )?;
+            let opt = |v: Option<f64>| v.map_or("-".to_string(), |e| format!("{e:.3}"));
             for fr in &p.frames {
                 match (fr.error_deg, &fr.reason) {
                     (Some(e), _) => writeln!(
                         f,
-                        "{:<24} {e:>16.3}{}",
+                        "{:<24} {e:>16.3} {:>12} {:>12}{}",
                         fr.id,
+                        opt(fr.centred_error_deg),
+                        opt(fr.boresight_error_deg),
                         if e <= p.threshold_deg {
                             ""
                         } else {
@@ -599,13 +664,16 @@ impl std::fmt::Display for EvalReport {
             }
             writeln!(
                 f,
-                "pointing within {:.1}°: {} of {} frames ({:.0} %), {} with a camera, median {}°",
+                "pointing within {:.1}°: {} of {} frames ({:.0} %), {} with a camera, median {}°; \
+                 against the centred truth {}, boresight {}",
                 p.threshold_deg,
                 p.within_threshold,
                 p.frames.len(),
                 100.0 * p.share_within_threshold,
                 p.with_camera,
-                p.median_error_deg.map_or("-".into(), |m| format!("{m:.3}"))
+                p.median_error_deg.map_or("-".into(), |m| format!("{m:.3}")),
+                p.centred_within_threshold,
+                p.boresight_within_threshold,
             )?;
         }
         Ok(())

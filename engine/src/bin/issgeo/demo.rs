@@ -60,8 +60,9 @@ pub fn run(a: DemoArgs) -> Result<()> {
         frames: None,
     })?;
     crate::synth::eval(crate::synth::EvalArgs {
-        exp: synth_dir.clone(),
+        exp: vec![synth_dir.clone()],
         truth: None,
+        pointing_from: crate::synth::PointingFrom::Auto,
     })?;
 
     println!("\n== 2/2 real photo {REAL_PHOTO}");

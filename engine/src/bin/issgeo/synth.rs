@@ -308,21 +308,87 @@ fn run_hard(a: &SynthArgs, n: usize) -> Result<()> {
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
-    /// The experiment (exp.toml or its folder).
-    pub exp: PathBuf,
-    /// The truth (default: truth.json in the experiment folder).
+    /// The experiment(s) (exp.toml or its folder); with several, a summary
+    /// of the pointing over all their frames closes the output.
+    #[arg(required = true)]
+    pub exp: Vec<PathBuf>,
+    /// The truth (default: truth.json in the experiment folder; only with
+    /// one experiment).
     #[arg(long)]
     pub truth: Option<PathBuf>,
+    /// Whose pointing is scored: the match stage's fitted camera
+    /// (`gcps/<id>_camera.json`), the orient stage's record
+    /// (`orient/<id>.json`), or `auto` (the camera when it exists, else the
+    /// orient record).
+    #[arg(long, value_enum, default_value_t = PointingFrom::Auto)]
+    pub pointing_from: PointingFrom,
+}
+
+/// Which stage's pointing `issgeo eval` scores.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PointingFrom {
+    Auto,
+    Camera,
+    Orient,
 }
 
 /// Check-point errors of the experiment's `.points` files against the
-/// truth, and the pointing error of every frame's fitted camera
-/// (`gcps/<id>_camera.json`, written by the match stage).
+/// truth, and the pointing error of every frame (see [`PointingFrom`]).
 pub fn eval(a: EvalArgs) -> Result<()> {
-    let exp = issgeo::pipeline::Experiment::open(&a.exp)?;
-    let truth_path = a
-        .truth
-        .clone()
+    if a.truth.is_some() && a.exp.len() > 1 {
+        return Err(issgeo::Error::param(
+            "--truth",
+            "only with one experiment (each has its truth.json)",
+        )
+        .into());
+    }
+    let mut all = Vec::new();
+    for e in &a.exp {
+        let report = eval_one(e, a.truth.as_deref(), a.pointing_from)?;
+        if let Some(p) = report.pointing {
+            all.extend(p.frames);
+        }
+    }
+    if a.exp.len() > 1 {
+        let s = issgeo::eval::PointingSummary::new(all);
+        let mut e: Vec<f64> = s.frames.iter().filter_map(|f| f.error_deg).collect();
+        e.sort_by(f64::total_cmp);
+        let q = |p: f64| -> String {
+            if e.is_empty() {
+                "-".into()
+            } else {
+                format!("{:.3}", e[((e.len() - 1) as f64 * p).round() as usize])
+            }
+        };
+        println!(
+            "all             {} experiments, {} frames: pointing within {:.1}° for {} ({:.0} %), \
+             {} with a pointing; against the centred truth {}, boresight {}; \
+             error quartiles {} / {} / {}°, max {}°",
+            a.exp.len(),
+            s.frames.len(),
+            s.threshold_deg,
+            s.within_threshold,
+            100.0 * s.share_within_threshold,
+            s.with_camera,
+            s.centred_within_threshold,
+            s.boresight_within_threshold,
+            q(0.25),
+            q(0.5),
+            q(0.75),
+            q(1.0),
+        );
+    }
+    Ok(())
+}
+
+fn eval_one(
+    exp: &std::path::Path,
+    truth: Option<&std::path::Path>,
+    from: PointingFrom,
+) -> Result<issgeo::eval::EvalReport> {
+    let exp = issgeo::pipeline::Experiment::open(exp)?;
+    let truth_path = truth
+        .map(std::path::Path::to_path_buf)
         .unwrap_or_else(|| exp.root.join("truth.json"));
     let truth = issgeo::simulate::load_truth(&truth_path)?;
     let frame_id = |f: &issgeo::simulate::FrameTruth| {
@@ -332,23 +398,47 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     let report = issgeo::eval::evaluate_truth_with_pointing(
         &truth,
         &issgeo::eval::EvalOptions::default(),
-        |f| Ok(issgeo::gcp::read_points(&exp.points(&frame_id(f)?))?.enabled_gcps()),
         |f| {
-            let path = exp.camera_json(&frame_id(f)?);
+            let p = exp.points(&frame_id(f)?);
+            if !p.is_file() {
+                return Err(issgeo::Error::no_data(format!(
+                    "{} does not exist",
+                    p.display()
+                )));
+            }
+            Ok(issgeo::gcp::read_points(&p)?.enabled_gcps())
+        },
+        |f| {
+            let id = frame_id(f)?;
+            let cam = exp.camera_json(&id);
+            let rec = exp.frame_pointing_json(&id);
+            let use_camera = match from {
+                PointingFrom::Camera => true,
+                PointingFrom::Orient => false,
+                PointingFrom::Auto => cam.is_file(),
+            };
+            let path = if use_camera { &cam } else { &rec };
             if !path.is_file() {
                 return Err(issgeo::Error::no_data(format!(
                     "{} does not exist",
                     path.display()
                 )));
             }
-            Ok(issgeo::pipeline::stages::FrameCamera::load(&path)?
-                .camera()
-                .rot_cam_to_ecef)
+            if use_camera {
+                Ok(issgeo::pipeline::stages::FrameCamera::load(path)?
+                    .camera()
+                    .rot_cam_to_ecef)
+            } else {
+                Ok(glam::DMat3::from_cols_array(
+                    &issgeo::pipeline::orient::FramePointing::load(path)?.rot_cam_to_ecef,
+                ))
+            }
         },
     )?;
+    println!("experiment      {}", exp.root.display());
     print!("{report}");
     let out = exp.root.join("eval.json");
     report.write_json(&out)?;
     println!("wrote           {}", out.display());
-    Ok(())
+    Ok(report)
 }

@@ -587,6 +587,17 @@ fn a_scene_is_a_default_experiment_with_a_readable_truth() {
     let p = report.pointing.as_ref().unwrap();
     assert_eq!(p.frames.len(), loaded.frames.len());
     assert!(p.frames[0].error_deg.unwrap() < 1e-6);
+    // The true rotation's axis misses the image centre by the principal
+    // point's angle: that is its boresight error and its error against the
+    // centred truth.
+    let pp = loaded.scene.as_ref().unwrap().frames[0].principal_point_angle_deg;
+    assert!(pp > 0.0);
+    for e in [
+        p.frames[0].boresight_error_deg,
+        p.frames[0].centred_error_deg,
+    ] {
+        assert!((e.unwrap() - pp).abs() < 1e-6, "{e:?} vs {pp}");
+    }
     if loaded.frames.len() > 1 {
         assert!((p.frames[1].error_deg.unwrap() - 1.0).abs() < 1e-9);
     }
@@ -612,3 +623,65 @@ fn contact_sheet_tiles_in_rows() {
     assert_eq!(s.get_pixel(40, 5).0[1], 200);
     assert_eq!(s.get_pixel(40, 30).0, [0, 0, 0]);
 }
+
+/// The pipeline's blind solver (`orientation::blind` with the default
+/// `[blind]` settings, the bundled 4096×2048 reference, the EXIF intrinsics
+/// without distortion — what the orient stage gives it for a default
+/// `exp.toml`) on hard scenes rendered from the finer north-Italy crop:
+/// its best hypothesis is within 0.5° of the centred truth (the truth
+/// turned so that its axis goes through the image centre, which a camera
+/// without a principal point can reach). The scenes are the first ones of
+/// a fixed seed with lights on the ground (every one of them counts; see
+/// `docs/blind_accuracy.md` for the measurement over many scenes and the
+/// orient stage's matcher verification).
+#[test]
+fn blind_solver_points_hard_scenes_within_half_a_degree() {
+    let eph = ephemeris();
+    let g = HardGenerator::new(&eph, vec![fixture_region()], SamplerOptions::default()).unwrap();
+    let tex = fixture_texture();
+    let reference = crate::texture::Texture::load(&global_path()).unwrap();
+    let cfg = crate::orientation::blind::BlindConfig::default();
+    let mut report = Vec::new();
+    for index in 0..SOLVED_SCENES {
+        let mut plan = g.plan(BLIND_SEED, index).unwrap();
+        // At most 1000 px wide and one frame: the test budget.
+        let p = &mut plan.params;
+        if p.width_px > 1000 {
+            let s = 1000.0 / p.width_px as f64;
+            p.height_px = (s * p.height_px as f64 / 2.0).round() as u32 * 2;
+            p.width_px = 1000;
+            p.lens.principal_dx_px *= s;
+            p.lens.principal_dy_px *= s;
+        }
+        p.frames = 1;
+        let f = g.render_frame(&plan, &tex, 0).unwrap();
+        let p = &plan.params;
+        let view = crate::orientation::blind::View {
+            intrinsics: Intrinsics {
+                k1: 0.0,
+                ..f.truth.intrinsics
+            },
+            earth: g.earth,
+            position_ecef_m: DVec3::from_array(f.truth.position_ecef_m),
+        };
+        let sol = crate::orientation::blind::solve(&f.image, &view, &reference, &cfg).unwrap();
+        let err = sol.hypotheses().first().and_then(|h| {
+            crate::eval::frame_pointing_error(&f.truth, h.rot_cam_to_ecef).centred_error_deg
+        });
+        report.push(format!(
+            "scene {index}: yaw {:.0} pitch {:.0} roll {:.0} {:.0} mm, {} light sources, error {:?}°",
+            p.yaw_deg, p.pitch_deg, p.roll_deg, p.focal_mm, sol.diagnostics.light_sources, err
+        ));
+        assert!(
+            err.is_some_and(|e| e <= crate::eval::POINTING_OK_DEG),
+            "{}",
+            report.join("\n")
+        );
+    }
+    eprintln!("{}", report.join("\n"));
+}
+
+/// The seed and the number of scenes of
+/// [`blind_solver_points_hard_scenes_within_half_a_degree`].
+const BLIND_SEED: u64 = 2;
+const SOLVED_SCENES: usize = 6;
