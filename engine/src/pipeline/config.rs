@@ -177,6 +177,15 @@ pub struct OrientationSection {
     pub verify: usize,
     /// Blind: fewest camera-fit inliers that make a verified pointing.
     pub min_inliers: usize,
+    /// Blind: a verification with fewer camera-fit inliers than this keeps
+    /// the blind solver's rotation (its NCC over every light of the frame)
+    /// rather than the fit to a few matches.
+    pub strong_inliers: usize,
+    /// Blind: when no hypothesis is confirmed by the matcher, the best one
+    /// is still taken (unverified, inliers 0) if its significance (NCC
+    /// above the search's median in MADs) is at least this; 0 = never.
+    /// The match stage and QC then decide whether the frame is georeferenced.
+    pub accept_significance: f64,
     /// Blind: start each frame from the previous frame's pointing (kept when
     /// the photo still fits the reference there, solved again otherwise).
     pub track: bool,
@@ -194,6 +203,8 @@ impl Default for OrientationSection {
             refine: true,
             verify: 4,
             min_inliers: 20,
+            strong_inliers: 80,
+            accept_significance: 8.0,
             track: true,
             yaw_deg: None,
             pitch_deg: None,
@@ -579,6 +590,19 @@ impl ExperimentConfig {
             return bad(
                 "orientation.min_inliers",
                 format!("{} is outside 6..=10000", self.orientation.min_inliers),
+            );
+        }
+        if self.orientation.strong_inliers > 100_000 {
+            return bad(
+                "orientation.strong_inliers",
+                format!("{} is above 100000", self.orientation.strong_inliers),
+            );
+        }
+        let a = self.orientation.accept_significance;
+        if !(a.is_finite() && (0.0..=1000.0).contains(&a)) {
+            return bad(
+                "orientation.accept_significance",
+                format!("{a} is outside 0..=1000"),
             );
         }
         match self.blind.validate() {

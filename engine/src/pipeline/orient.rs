@@ -260,7 +260,13 @@ fn reject_all(
         if out.exists() {
             std::fs::remove_file(&out).map_err(|e| Error::io(&out, e))?;
         }
-        report(status, f, FrameStatus::rejected("orient", why.clone()), progress, "orient")?;
+        report(
+            status,
+            f,
+            FrameStatus::rejected("orient", why.clone()),
+            progress,
+            "orient",
+        )?;
     }
     Ok(())
 }
@@ -406,14 +412,24 @@ fn orient_one(
         };
         let cat = blind::catalogue(&view, texture, &cfg.blind)?;
         let predicted = model
-            .camera(&g.intrinsics, &ctx.earth, g.position_ecef_m, g.velocity_ecef_m_s)
+            .camera(
+                &g.intrinsics,
+                &ctx.earth,
+                g.position_ecef_m,
+                g.velocity_ecef_m_s,
+            )
             .rot_cam_to_ecef;
         let h = blind::track(&photo, &view, &cat, &cfg.blind, predicted)?;
         let moved = blind::rotation_angle_rad(&h.rot_cam_to_ecef, &predicted);
         if p.ncc > 0.0 && h.ncc >= TRACK_NCC_RATIO * p.ncc && moved < TRACK_MAX_MOVE_RAD {
             let pointing = pointing_of(ctx, &g, h.rot_cam_to_ecef, mode)?;
             let m = CameraModel { pointing, ..model };
-            let cam = m.camera(&g.intrinsics, &ctx.earth, g.position_ecef_m, g.velocity_ecef_m_s);
+            let cam = m.camera(
+                &g.intrinsics,
+                &ctx.earth,
+                g.position_ecef_m,
+                g.velocity_ecef_m_s,
+            );
             let mut rec = record_of(f, PointingMethod::Tracked, &m, &cam);
             rec.ncc = h.ncc;
             rec.light_sources = p.light_sources;
@@ -453,34 +469,37 @@ fn orient_one(
     };
     // Screening: one round at no more than 640 px (a wrong hypothesis
     // gives next to nothing at any size); the winner is refined at the
-    // configured size below.
-    // The screening fit also takes the radial distortion and a looser
-    // outlier threshold: the point is to tell a right hypothesis (many
-    // matches that one camera explains) from a wrong one (a handful of
-    // chance matches), and a wide lens's distortion pushes right matches at
-    // the corners beyond a threshold meant for the final fit.
+    // configured size below. The screening fits the rotation and a focal
+    // scale with a looser outlier threshold: the point is to tell a right
+    // hypothesis (many matches that one camera explains) from a wrong one
+    // (a handful of chance matches). It does not fit k1: on a few dozen
+    // matches against a coarse reference a free k1 drifts and drags the
+    // pointing with it (measured on the hard synthetic scenes).
     let one_round = RefineOptions {
         max_rounds: 1,
         render_long_side: cfg.refine.render_long_side.min(SCREEN_LONG_SIDE),
         fit_focal: true,
-        fit_k1: true,
+        fit_k1: false,
         outlier_px: cfg.refine.outlier_px.max(SCREEN_OUTLIER_PX),
         ..cfg.refine
     };
-    let mut tried = Vec::new();
-    let mut best: Option<(usize, CameraModel, f64)> = None;
-    for h in hyps.iter().take(cfg.orientation.verify) {
-        let pointing = pointing_of(ctx, &g, h.rot_cam_to_ecef, mode)?;
-        let start = CameraModel {
-            pointing,
+    let nominal = |h: &Hypothesis| -> Result<CameraModel> {
+        Ok(CameraModel {
+            pointing: pointing_of(ctx, &g, h.rot_cam_to_ecef, mode)?,
             focal_scale: 1.0,
             k1: view.intrinsics.k1,
-        };
+        })
+    };
+    let mut tried = Vec::new();
+    // (inliers, model, rms, index of the hypothesis)
+    let mut best: Option<(usize, CameraModel, f64, usize)> = None;
+    for (i, h) in hyps.iter().take(cfg.orientation.verify).enumerate() {
+        let start = nominal(h)?;
         let (inliers, failure) = match refine_pointing(&scene, &photo, &start, m, &one_round) {
             Ok(r) => {
                 let n = r.fit.inlier_count;
-                if best.is_none_or(|(b, _, _)| n > b) {
-                    best = Some((n, r.model, r.fit.rms_px));
+                if best.is_none_or(|(b, _, _, _)| n > b) {
+                    best = Some((n, r.model, r.fit.rms_px, i));
                 }
                 (n, None)
             }
@@ -499,30 +518,41 @@ fn orient_one(
         }
     }
     let need = cfg.orientation.min_inliers;
-    let Some((n, mut model, mut rms)) = best.filter(|(n, _, _)| *n >= need) else {
-        let got = best.map_or(0, |b| b.0);
-        let first_failure = tried
-            .iter()
-            .find_map(|t| t.failure.as_deref())
-            .map(|f| format!("; first failure: {f}"))
-            .unwrap_or_default();
-        return Err(Error::no_data(format!(
-            "no pointing: the best of {} hypotheses was confirmed by {got} camera-fit inliers, \
-             {need} needed ([orientation] min_inliers; {} light sources{}{first_failure})",
-            tried.len(),
-            sol.diagnostics.light_sources,
-            if sol.diagnostics.limb_points.is_some() {
-                ", limb found"
-            } else {
-                ""
-            }
-        )));
+    let (mut model, mut inliers, mut rms, chosen) = match best.filter(|b| b.0 >= need) {
+        Some((n, model, rms, i)) => (model, n, rms, i),
+        None if cfg.orientation.accept_significance > 0.0
+            && hyps[0].significance >= cfg.orientation.accept_significance =>
+        {
+            // Unconfirmed, but far above everything else the search saw:
+            // taken as it is (inliers 0); the match stage and QC decide.
+            (nominal(&hyps[0])?, 0, 0.0, 0)
+        }
+        None => {
+            let got = best.map_or(0, |b| b.0);
+            let first_failure = tried
+                .iter()
+                .find_map(|t| t.failure.as_deref())
+                .map(|f| format!("; first failure: {f}"))
+                .unwrap_or_default();
+            return Err(Error::no_data(format!(
+                "no pointing: the best of {} hypotheses was confirmed by {got} camera-fit inliers, \
+                 {need} needed ([orientation] min_inliers; {} light sources{}, best significance \
+                 {:.1} < {:.1} = [orientation] accept_significance{first_failure})",
+                tried.len(),
+                sol.diagnostics.light_sources,
+                if sol.diagnostics.limb_points.is_some() {
+                    ", limb found"
+                } else {
+                    ""
+                },
+                hyps[0].significance,
+                cfg.orientation.accept_significance,
+            )));
+        }
     };
-    let mut inliers = n;
-    if cfg.orientation.refine && cfg.refine.max_rounds > 1 {
-        // The screening fitted k1 only to tell hypotheses apart; the
-        // refinement starts from the nominal lens unless it fits k1 itself
-        // (a k1 from one coarse round is not kept behind the user's back).
+    if inliers > 0 && cfg.orientation.refine && cfg.refine.max_rounds > 1 {
+        // The screening's lens is not kept: the refinement starts from the
+        // nominal k1 unless it fits k1 itself.
         let start = if cfg.refine.fit_k1 {
             model
         } else {
@@ -532,14 +562,25 @@ fn orient_one(
             }
         };
         if let Ok(r) = refine_pointing(&scene, &photo, &start, m, &cfg.refine) {
-            if r.fit.inlier_count >= n / 2 {
+            if r.fit.inlier_count >= inliers / 2 {
                 model = r.model;
                 rms = r.fit.rms_px;
                 inliers = r.fit.inlier_count;
             }
         }
     }
-    let cam = model.camera(&g.intrinsics, &ctx.earth, g.position_ecef_m, g.velocity_ecef_m_s);
+    // A weak verification (a few dozen matches against a coarse reference)
+    // confirms the hypothesis but does not measure it better than the blind
+    // solver's NCC over every light of the frame: keep the blind rotation.
+    if inliers > 0 && inliers < cfg.orientation.strong_inliers {
+        model = nominal(&hyps[chosen])?;
+    }
+    let cam = model.camera(
+        &g.intrinsics,
+        &ctx.earth,
+        g.position_ecef_m,
+        g.velocity_ecef_m_s,
+    );
     // The NCC at the verified pointing, at the lens it was verified with:
     // the reference tracking compares the next frame with.
     let view_fit = View {
@@ -560,7 +601,12 @@ fn orient_one(
 
 /// Yaw/pitch/roll of a camera → ECEF rotation at frame `g` (the N–E–U frame
 /// at its sub-satellite point).
-fn pointing_of(ctx: &Context, g: &FrameGeometry, r: DMat3, mode: OrientationMode) -> Result<Pointing> {
+fn pointing_of(
+    ctx: &Context,
+    g: &FrameGeometry,
+    r: DMat3,
+    mode: OrientationMode,
+) -> Result<Pointing> {
     let sub = ctx.earth.to_geodetic(g.position_ecef_m);
     crate::camera::pose::pointing_from_rotation(
         sub.lat_rad,
