@@ -224,8 +224,12 @@ pub fn orient_frames(
                     let path = ctx.exp.frame_pointing_json(&f.id);
                     if force || FramePointing::load(&path).ok().as_ref() != Some(&rec) {
                         rec.save(&path)?;
+                        Ok(FrameStatus::ok("orient"))
+                    } else {
+                        // Unchanged: the later stages' records of this
+                        // frame stay (a rerun redoes nothing).
+                        Ok(FrameStatus::ok("orient").with("skipped", 1.0))
                     }
-                    Ok(FrameStatus::ok("orient"))
                 })()
                 .unwrap_or_else(|e| FrameStatus::rejected("orient", e.to_string()));
                 report(status, f, s, &mut progress, "orient")?;
