@@ -522,7 +522,7 @@ fn orient_one(
         }
     }
     let need = cfg.orientation.min_inliers;
-    let (mut model, mut inliers, mut rms, chosen) = match best.filter(|b| b.0 >= need) {
+    let (mut model, mut inliers, mut rms, mut chosen) = match best.filter(|b| b.0 >= need) {
         Some((n, model, rms, i)) => (model, n, rms, i),
         None if cfg.orientation.accept_significance > 0.0
             && hyps[0].significance >= cfg.orientation.accept_significance =>
@@ -554,6 +554,17 @@ fn orient_one(
             )));
         }
     };
+    // A weak confirmation of a lower-ranked hypothesis does not overrule a
+    // top hypothesis that stands far above the search (a handful of chance
+    // matches can confirm a pose a few degrees off in roll; measured on the
+    // hard synthetic scenes).
+    if chosen != 0
+        && inliers < cfg.orientation.strong_inliers
+        && cfg.orientation.accept_significance > 0.0
+        && hyps[0].significance >= cfg.orientation.accept_significance
+    {
+        (model, inliers, rms, chosen) = (nominal(&hyps[0])?, 0, 0.0, 0);
+    }
     if inliers > 0 && cfg.orientation.refine && cfg.refine.max_rounds > 1 {
         // The screening's lens is not kept: the refinement starts from the
         // nominal k1 unless it fits k1 itself.
