@@ -260,16 +260,6 @@ fn fit_limb_at(
     let inliers: Vec<usize> = (0..b.len()).filter(|&i| res[i].abs() < 0.3f64.to_radians()).collect();
     let rms = (inliers.iter().map(|&i| res[i] * res[i]).sum::<f64>() / inliers.len().max(1) as f64)
         .sqrt();
-    if std::env::var_os("ISSGEO_DEBUG_LIMB").is_some() {
-        eprintln!(
-            "limb: {} points, {} inliers, rms {:.3} deg, k1 {k1:.3} (rms fixed {:.3}, k1-fit {:.3})",
-            pts.len(),
-            inliers.len(),
-            rms.to_degrees(),
-            rms_fix.to_degrees(),
-            rms_k1.to_degrees()
-        );
-    }
     if inliers.len() < 40
         || inliers.len() * 10 < pts.len()
         || rms > 0.25f64.to_radians()
@@ -286,13 +276,6 @@ fn fit_limb_at(
     }
     let span = ((xmax - xmin).powi(2) + (ymax - ymin).powi(2)).sqrt();
     let diag = ((k.width_px as f64).powi(2) + (k.height_px as f64).powi(2)).sqrt();
-    if std::env::var_os("ISSGEO_DEBUG_LIMB").is_some() {
-        eprintln!(
-            "limb: span {:.2} of the diagonal, earth side brighter: {}",
-            span / diag,
-            earth_side_is_brighter(photo, k, k1, nadir, rho)
-        );
-    }
     if span < 0.25 * diag {
         return None;
     }
@@ -301,28 +284,6 @@ fn fit_limb_at(
     // row of towns that happens to fit gives scattered points).
     let inlier_pts: Vec<(f64, f64)> = inliers.iter().map(|&i| pts[i]).collect();
     let cover = coverage(&inlier_pts, k, k1, nadir, rho, diag);
-    if let Some(dir) = std::env::var_os("ISSGEO_DEBUG_LIMB_DIR") {
-        let mut t = String::from("x,y,inlier\n");
-        for (i, p) in pts.iter().enumerate() {
-            t += &format!("{},{},{}\n", p.0, p.1, inliers.contains(&i) as u8);
-        }
-        let _ = std::fs::write(std::path::Path::new(&dir).join("limb_points.csv"), t);
-        let kk = Intrinsics { k1, ..*k };
-        let (u, v) = super::polar::tangent_basis(nadir);
-        let mut t = String::from("x,y\n");
-        for i in 0..3600 {
-            let a = std::f64::consts::TAU * i as f64 / 3600.0;
-            let d = nadir * rho.cos() + (u * a.cos() + v * a.sin()) * rho.sin();
-            if d.z < 0.0 {
-                let (px, py) = kk.normalised_to_pixel(d.x / -d.z, d.y / -d.z);
-                t += &format!("{px},{py}\n");
-            }
-        }
-        let _ = std::fs::write(std::path::Path::new(&dir).join("limb_circle.csv"), t);
-    }
-    if std::env::var_os("ISSGEO_DEBUG_LIMB").is_some() {
-        eprintln!("limb: coverage {cover:.2}");
-    }
     if cover < 0.7 {
         return None;
     }
