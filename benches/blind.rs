@@ -78,7 +78,9 @@ fn synthetic_case(tex: &Texture) -> Case {
 fn bench(c: &mut Criterion) {
     if let Ok(n) = std::env::var("ISSGEO_BENCH_THREADS") {
         if let Ok(n) = n.parse::<usize>() {
-            let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+            let _ = rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build_global();
         }
     }
     let tex = Texture::load(&root().join("data/textures/BlackMarble_VIIRS_4096x2048.jpg"))

@@ -977,14 +977,21 @@ fn frames_that_cannot_be_oriented_are_rejected_and_reported_never_guessed() {
         o.stderr
     );
     for (id, (state, stage, reason)) in frame_states(&exp) {
-        assert_eq!((state.as_str(), stage.as_str()), ("rejected", "orient"), "{id}");
+        assert_eq!(
+            (state.as_str(), stage.as_str()),
+            ("rejected", "orient"),
+            "{id}"
+        );
         assert!(reason.contains("light sources"), "{id}: {reason}");
         assert!(!exp.join(format!("orient/{id}.json")).exists(), "{id}");
     }
     assert!(!exp.join("orientation.json").exists());
     assert!(!exp.join("geo/mosaic.vrt").exists());
     let html = std::fs::read_to_string(exp.join("report/index.html")).unwrap();
-    assert!(html.contains("light sources") && html.contains("3 rejected"), "report");
+    assert!(
+        html.contains("light sources") && html.contains("3 rejected"),
+        "report"
+    );
     // The orient stage alone says that nothing could be oriented.
     let o = run_issgeo(&["orient", s(&exp)], dir.path());
     fails_with(&o, &["no frame could be oriented", "status.json"]);
@@ -1006,7 +1013,11 @@ fn frames_that_cannot_be_oriented_are_rejected_and_reported_never_guessed() {
     no_panic(&o);
     assert_eq!(o.code, Some(2), "{}\n{}", o.stdout, o.stderr);
     for (id, (state, stage, reason)) in frame_states(&exp) {
-        assert_eq!((state.as_str(), stage.as_str()), ("rejected", "orient"), "{id}");
+        assert_eq!(
+            (state.as_str(), stage.as_str()),
+            ("rejected", "orient"),
+            "{id}"
+        );
         assert!(
             reason.contains("no pointing for the timelapse")
                 && reason.contains("ISS999-E-000001.JPG")

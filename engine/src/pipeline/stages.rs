@@ -373,7 +373,9 @@ fn first_usable_frame<'a>(
     }
     Err(match first_err {
         None => Error::no_data("the timelapse has no photo to orient on"),
-        Some(e) => Error::no_data(format!("no photo of the timelapse can be oriented on ({e})")),
+        Some(e) => Error::no_data(format!(
+            "no photo of the timelapse can be oriented on ({e})"
+        )),
     })
 }
 

@@ -68,9 +68,9 @@ pub fn run(a: SolveArgs) -> Result<()> {
         d.light_sources, d.search_pixel_deg, d.boresights, d.polish_pixel_deg
     );
     match (d.limb_points, d.limb_rms_deg, d.limb_k1) {
-        (Some(n), Some(r), Some(k1)) => println!(
-            "limb            {n} points, RMS {r:.3}°, k1 {k1:+.4}"
-        ),
+        (Some(n), Some(r), Some(k1)) => {
+            println!("limb            {n} points, RMS {r:.3}°, k1 {k1:+.4}")
+        }
         _ => println!("limb            not found"),
     }
     println!(

@@ -114,7 +114,11 @@ fn rising_edge(p: &[f32], dark: f32) -> Option<f64> {
         return Some(0.0);
     }
     let (a, b) = (p[i - 1], p[i]);
-    let fr = if b != a { ((thr - a) / (b - a)) as f64 } else { 0.0 };
+    let fr = if b != a {
+        ((thr - a) / (b - a)) as f64
+    } else {
+        0.0
+    };
     Some(i as f64 - 1.0 + fr)
 }
 
@@ -191,7 +195,10 @@ pub fn fit_limb(
     }
     let f = k.focal_px();
     let (cx, cy) = (0.5 * k.width_px as f64, 0.5 * k.height_px as f64);
-    let xy: Vec<(f64, f64)> = pts.iter().map(|&(x, y)| ((x - cx) / f, (cy - y) / f)).collect();
+    let xy: Vec<(f64, f64)> = pts
+        .iter()
+        .map(|&(x, y)| ((x - cx) / f, (cy - y) / f))
+        .collect();
     let mut best: Option<LimbFit> = None;
     for dh in [-40e3, -25e3, -10e3, 5e3, 20e3, 35e3, 50e3] {
         let h = (height_m + dh).max(0.0);
@@ -257,13 +264,12 @@ fn fit_limb_at(
         .iter()
         .map(|d| d.dot(nadir).clamp(-1.0, 1.0).acos() - rho)
         .collect();
-    let inliers: Vec<usize> = (0..b.len()).filter(|&i| res[i].abs() < 0.3f64.to_radians()).collect();
+    let inliers: Vec<usize> = (0..b.len())
+        .filter(|&i| res[i].abs() < 0.3f64.to_radians())
+        .collect();
     let rms = (inliers.iter().map(|&i| res[i] * res[i]).sum::<f64>() / inliers.len().max(1) as f64)
         .sqrt();
-    if inliers.len() < 40
-        || inliers.len() * 10 < pts.len()
-        || rms > 0.25f64.to_radians()
-    {
+    if inliers.len() < 40 || inliers.len() * 10 < pts.len() || rms > 0.25f64.to_radians() {
         return None;
     }
     // Span: the inliers' extent across the image.
@@ -340,7 +346,10 @@ fn coverage(inl: &[(f64, f64)], k: &Intrinsics, k1: f64, n: DVec3, rho: f64, dia
     let r2 = (0.015 * diag).powi(2);
     let hits = arc
         .iter()
-        .filter(|&&(x, y)| inl.iter().any(|&(a, b)| (a - x).powi(2) + (b - y).powi(2) <= r2))
+        .filter(|&&(x, y)| {
+            inl.iter()
+                .any(|&(a, b)| (a - x).powi(2) + (b - y).powi(2) <= r2)
+        })
         .count();
     hits as f64 / arc.len() as f64
 }
@@ -370,7 +379,13 @@ fn least_squares(
         let r = resid(p);
         let w: Vec<f64> = r
             .iter()
-            .map(|x| if x.abs() <= scale { 1.0 } else { scale / x.abs() })
+            .map(|x| {
+                if x.abs() <= scale {
+                    1.0
+                } else {
+                    scale / x.abs()
+                }
+            })
             .collect();
         let mut jac = vec![[0.0f64; 3]; r.len()];
         for q in 0..np {
@@ -424,7 +439,13 @@ fn least_squares(
 
 /// Mean luminance of photo pixels within 2° inside the circle (the Earth's
 /// side, where the airglow and the lit Earth are) against 2° outside it.
-fn earth_side_is_brighter(photo: &LinearPhoto, k: &Intrinsics, k1: f64, n: DVec3, rho: f64) -> bool {
+fn earth_side_is_brighter(
+    photo: &LinearPhoto,
+    k: &Intrinsics,
+    k1: f64,
+    n: DVec3,
+    rho: f64,
+) -> bool {
     let kk = Intrinsics { k1, ..*k };
     let step = (photo.width.max(photo.height) / 160).max(1);
     let band = 2f64.to_radians();
@@ -540,7 +561,10 @@ mod tests {
     fn rotation_between_maps_a_to_b() {
         for (a, b) in [
             (DVec3::X, DVec3::Y),
-            (DVec3::new(0.2, -0.3, 0.9).normalize(), DVec3::new(-0.7, 0.1, 0.2).normalize()),
+            (
+                DVec3::new(0.2, -0.3, 0.9).normalize(),
+                DVec3::new(-0.7, 0.1, 0.2).normalize(),
+            ),
             (DVec3::Z, -DVec3::Z),
             (DVec3::Z, DVec3::Z),
         ] {

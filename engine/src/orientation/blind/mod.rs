@@ -112,7 +112,9 @@ impl BlindConfig {
                 format!("{} px is outside 32..=1024", self.polish_long_side),
             );
         }
-        if !(self.min_pixel_deg.is_finite() && self.min_pixel_deg > 0.0 && self.min_pixel_deg <= 5.0)
+        if !(self.min_pixel_deg.is_finite()
+            && self.min_pixel_deg > 0.0
+            && self.min_pixel_deg <= 5.0)
         {
             return bad(
                 "min_pixel_deg",
@@ -143,8 +145,7 @@ impl BlindConfig {
                 ),
             );
         }
-        if !(self.distinct_deg.is_finite() && self.distinct_deg > 0.0 && self.distinct_deg < 90.0)
-        {
+        if !(self.distinct_deg.is_finite() && self.distinct_deg > 0.0 && self.distinct_deg < 90.0) {
             return bad(
                 "distinct_deg",
                 format!("{} is outside (0, 90)", self.distinct_deg),
@@ -340,8 +341,11 @@ pub fn solve_with(
             ),
         ));
     }
-    if (cat.intrinsics.width_px, cat.intrinsics.height_px, cat.intrinsics.focal_m)
-        != (k.width_px, k.height_px, k.focal_m)
+    if (
+        cat.intrinsics.width_px,
+        cat.intrinsics.height_px,
+        cat.intrinsics.focal_m,
+    ) != (k.width_px, k.height_px, k.focal_m)
         || (cat.geometry.position_ecef_m - view.position_ecef_m).length() > 1.0
     {
         return Err(Error::param(

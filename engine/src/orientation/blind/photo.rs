@@ -194,9 +194,7 @@ pub fn signal(v: &[f32], mask: &[bool], w: usize, h: usize) -> Vec<f32> {
         return vec![0.0; v.len()];
     }
     let mid = inside.len() / 2;
-    let median = *inside
-        .select_nth_unstable_by(mid, |a, b| a.total_cmp(b))
-        .1;
+    let median = *inside.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
     // The floor: a tenth of a per-cent of the brightest, so an almost black
     // photo still has a finite contrast scale.
     let max = inside.iter().copied().fold(0.0f32, f32::max);
@@ -218,13 +216,11 @@ pub fn signal_with_eps(v: &[f32], mask: &[bool], w: usize, h: usize, eps: f32) -
         .zip(&bl)
         .zip(&bm)
         .zip(mask)
-        .map(|(((x, b), n), keep)| {
-            if *keep && *n > 1e-6 {
-                x - b / n
-            } else {
-                0.0
-            }
-        })
+        .map(
+            |(((x, b), n), keep)| {
+                if *keep && *n > 1e-6 { x - b / n } else { 0.0 }
+            },
+        )
         .collect()
 }
 
@@ -468,7 +464,11 @@ mod tests {
     fn blur_preserves_constants_and_spreads_a_spike() {
         let (w, h) = (20, 15);
         let c = vec![2.5f32; w * h];
-        assert!(gauss_blur(&c, w, h, 2.0).iter().all(|v| (v - 2.5).abs() < 1e-5));
+        assert!(
+            gauss_blur(&c, w, h, 2.0)
+                .iter()
+                .all(|v| (v - 2.5).abs() < 1e-5)
+        );
         let mut s = vec![0.0f32; w * h];
         s[7 * w + 10] = 1.0;
         let b = gauss_blur(&s, w, h, 1.0);

@@ -303,7 +303,10 @@ fn probe_pattern(radius: f64) -> Vec<(f64, f64)> {
     let mut v = vec![(0.0, 0.0)];
     for (i, n) in [(1.0, 6), (2.0, 12), (3.0, 18)] {
         for m in 0..n {
-            v.push((radius * i / 3.0, std::f64::consts::TAU * m as f64 / n as f64));
+            v.push((
+                radius * i / 3.0,
+                std::f64::consts::TAU * m as f64 / n as f64,
+            ));
         }
     }
     v
@@ -380,7 +383,11 @@ pub fn search(
                 .collect::<Vec<_>>()
         })
         .collect();
-    let mut vals: Vec<f64> = scores.iter().map(|s| s.0).filter(|v| v.is_finite()).collect();
+    let mut vals: Vec<f64> = scores
+        .iter()
+        .map(|s| s.0)
+        .filter(|v| v.is_finite())
+        .collect();
     let (median, spread) = median_spread(&mut vals);
     let mut order: Vec<usize> = (0..bores.len()).collect();
     order.sort_by(|&a, &b| scores[b].0.total_cmp(&scores[a].0).then(a.cmp(&b)));
@@ -452,15 +459,25 @@ mod tests {
         // Expected count: cap area / spacing².
         let area = 2.0 * std::f64::consts::PI * (1.0 - 60f64.to_radians().cos());
         let expected = area / (spacing * spacing);
-        assert!((pts.len() as f64 / expected - 1.0).abs() < 0.05, "{}", pts.len());
-        assert!(pts.iter().all(|p| p.dot(c) >= 60f64.to_radians().cos() - 1e-12));
+        assert!(
+            (pts.len() as f64 / expected - 1.0).abs() < 0.05,
+            "{}",
+            pts.len()
+        );
+        assert!(
+            pts.iter()
+                .all(|p| p.dot(c) >= 60f64.to_radians().cos() - 1e-12)
+        );
         // Every direction of the cap has a lattice point within ~a spacing.
         for t in [0.1, 0.4, 0.9] {
             let d = (c + DVec3::new(t, -t, 0.3) * 0.5).normalize();
             if d.dot(c) < 55f64.to_radians().cos() {
                 continue;
             }
-            let best = pts.iter().map(|p| p.dot(d).clamp(-1.0, 1.0).acos()).fold(9.0, f64::min);
+            let best = pts
+                .iter()
+                .map(|p| p.dot(d).clamp(-1.0, 1.0).acos())
+                .fold(9.0, f64::min);
             assert!(best < spacing, "{best}");
         }
     }

@@ -59,7 +59,11 @@ pub fn polish(photo: &WorkImage, sky: &SkyMap, start: &Candidate, pixel_rad: f64
         let mut improved = None;
         for axis in axes {
             // The roll axis (z) moves pixels less near the centre: a larger step.
-            let st = if axis == glam::DVec3::Z { step * 2.0 } else { step };
+            let st = if axis == glam::DVec3::Z {
+                step * 2.0
+            } else {
+                step
+            };
             for sign in [-1.0, 1.0] {
                 let trial = orthonormalise(r * DMat3::from_axis_angle(axis, sign * st));
                 let v = ncc(photo, sky, &trial);

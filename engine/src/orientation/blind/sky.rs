@@ -323,7 +323,10 @@ mod tests {
         let (w, h) = (720, 360);
         let mut lum = vec![0.0f32; w * h];
         let (lat, lon) = (44.0f64, -86.0f64);
-        let (c, r) = (((lon + 180.0) * 2.0) as usize, ((90.0 - lat) * 2.0) as usize);
+        let (c, r) = (
+            ((lon + 180.0) * 2.0) as usize,
+            ((90.0 - lat) * 2.0) as usize,
+        );
         for dy in 0..2 {
             for dx in 0..2 {
                 lum[(r + dy) * w + c + dx] = 1.0;
@@ -345,8 +348,11 @@ mod tests {
         let m = SkyMap::render(&g, &earth, &tex, 0.5f64.to_radians()).unwrap();
         // Direction to the centre of the bright square (rows 92–93 span
         // 44°–43° N, columns 188–189 span 86°–85° W).
-        let target =
-            earth.to_ecef(crate::earth::Geodetic::from_degrees(lat - 0.5, lon + 0.5, 0.0));
+        let target = earth.to_ecef(crate::earth::Geodetic::from_degrees(
+            lat - 0.5,
+            lon + 0.5,
+            0.0,
+        ));
         let d = (target - g.position_ecef_m).normalize();
         let (x, y) = g.laea(d);
         let u = x / m.pixel + m.n as f64 * 0.5 - 0.5;
