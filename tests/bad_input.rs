@@ -927,24 +927,7 @@ fn a_timelapse_where_every_frame_fails_exits_2_and_still_reports() {
 /// same EXIF: no lights at all.
 fn blacken_photos(exp: &Path) {
     for n in 1..=3 {
-        let p = exp.join(format!("raw/ISS999-E-00000{n}.JPG"));
-        let info = issgeo::camera::read_photo_info(&p).unwrap();
-        let black = image::RgbImage::new(info.width_px, info.height_px);
-        let jpg = issgeo::simulate::encode_jpeg_with_exif(
-            &black,
-            90,
-            &issgeo::simulate::ExifFields {
-                make: info.make.clone().unwrap(),
-                model: info.model.clone().unwrap(),
-                time_utc: info.time_utc,
-                utc_offset_s: None,
-                focal_mm: info.focal_mm,
-                width_px: info.width_px,
-                height_px: info.height_px,
-            },
-        )
-        .unwrap();
-        std::fs::write(&p, jpg).unwrap();
+        issgeo_suite::blacken_photo(&exp.join(format!("raw/ISS999-E-00000{n}.JPG")));
     }
 }
 

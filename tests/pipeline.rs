@@ -147,24 +147,7 @@ fn broken_frames_get_a_status_and_the_rest_of_the_timelapse_is_processed() {
     let f3 = raw.join("ISS999-E-000003.JPG");
     let bytes = std::fs::read(&f3).unwrap();
     std::fs::write(&f3, &bytes[..bytes.len() / 2]).unwrap();
-    let f4 = raw.join("ISS999-E-000004.JPG");
-    let info = issgeo::camera::read_photo_info(&f4).unwrap();
-    let black = image::RgbImage::new(info.width_px, info.height_px);
-    let jpg = issgeo::simulate::encode_jpeg_with_exif(
-        &black,
-        90,
-        &issgeo::simulate::ExifFields {
-            make: info.make.clone().unwrap(),
-            model: info.model.clone().unwrap(),
-            time_utc: info.time_utc,
-            utc_offset_s: None,
-            focal_mm: info.focal_mm,
-            width_px: info.width_px,
-            height_px: info.height_px,
-        },
-    )
-    .unwrap();
-    std::fs::write(&f4, jpg).unwrap();
+    issgeo_suite::blacken_photo(&raw.join("ISS999-E-000004.JPG"));
 
     ok(&["orient", e], dir.path());
     ok(&["simulate", e], dir.path());

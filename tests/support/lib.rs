@@ -137,3 +137,25 @@ pub fn run_ok(cmd: &mut Command, what: &str) -> String {
     );
     out + &err
 }
+
+/// Replace the photo at `path` by a black one of the same size with the
+/// same EXIF (camera, time, focal length): a frame with no lights at all.
+pub fn blacken_photo(path: &Path) {
+    let info = issgeo::camera::read_photo_info(path).expect("EXIF of the photo to blacken");
+    let black = image::RgbImage::new(info.width_px, info.height_px);
+    let jpg = issgeo::simulate::encode_jpeg_with_exif(
+        &black,
+        90,
+        &issgeo::simulate::ExifFields {
+            make: info.make.clone().expect("EXIF Make"),
+            model: info.model.clone().expect("EXIF Model"),
+            time_utc: info.time_utc,
+            utc_offset_s: None,
+            focal_mm: info.focal_mm,
+            width_px: info.width_px,
+            height_px: info.height_px,
+        },
+    )
+    .expect("encoding the black photo");
+    std::fs::write(path, jpg).expect("writing the black photo");
+}

@@ -602,8 +602,19 @@ fn orient_one(
         intrinsics: model.intrinsics(&g.intrinsics),
         ..view
     };
-    let cat_fit = blind::catalogue(&view_fit, texture, &cfg.blind)?;
-    let ncc = blind::score(&photo, &view_fit, &cat_fit, &cfg.blind, cam.rot_cam_to_ecef)?;
+    // The search's catalogue serves when the lens is still the nominal one.
+    let cat_fit = if view_fit.intrinsics == view.intrinsics {
+        None
+    } else {
+        Some(blind::catalogue(&view_fit, texture, &cfg.blind)?)
+    };
+    let ncc = blind::score(
+        &photo,
+        &view_fit,
+        cat_fit.as_ref().unwrap_or(&cat),
+        &cfg.blind,
+        cam.rot_cam_to_ecef,
+    )?;
     let mut rec = record_of(f, PointingMethod::Blind, &model, &cam);
     rec.ncc = ncc;
     rec.inliers = inliers;

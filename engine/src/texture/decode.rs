@@ -138,17 +138,26 @@ fn map_image_err(path: &Path, e: image::ImageError) -> Error {
     }
 }
 
+/// A reader of the image in `bytes` (from `path`, for the errors), its
+/// format guessed from the content and its decoder's allocations capped at
+/// `max_alloc_bytes`.
+pub(crate) fn limited_reader<'a>(
+    bytes: &'a [u8],
+    path: &Path,
+    max_alloc_bytes: u64,
+) -> Result<image::ImageReader<Cursor<&'a [u8]>>> {
+    let mut r = image::ImageReader::new(Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| Error::io(path, e))?;
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(max_alloc_bytes);
+    r.limits(limits);
+    Ok(r)
+}
+
 fn read_image(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let reader = || -> Result<image::ImageReader<Cursor<&[u8]>>> {
-        let mut r = image::ImageReader::new(Cursor::new(bytes.as_slice()))
-            .with_guessed_format()
-            .map_err(|e| Error::io(path, e))?;
-        let mut limits = image::Limits::default();
-        limits.max_alloc = Some(MAX_DECODE_BYTES);
-        r.limits(limits);
-        Ok(r)
-    };
+    let reader = || limited_reader(&bytes, path, MAX_DECODE_BYTES);
     // The size check first: a wrong file fails before a long decode.
     let (w, h) = reader()?
         .into_dimensions()

@@ -17,7 +17,7 @@
 //! - Level 0 is the full grid; level k+1 halves each side (rounding up) by
 //!   area averaging, down to 1×1.
 
-mod decode;
+pub(crate) mod decode;
 mod resample;
 pub mod srgb;
 

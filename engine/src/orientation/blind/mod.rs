@@ -329,18 +329,7 @@ pub fn solve_with(
     cfg.validate()?;
     view.intrinsics.validate()?;
     let k = &view.intrinsics;
-    if photo.dimensions() != (k.width_px, k.height_px) {
-        return Err(Error::param(
-            "photo",
-            format!(
-                "{}×{} px but the intrinsics are for {}×{}",
-                photo.width(),
-                photo.height(),
-                k.width_px,
-                k.height_px
-            ),
-        ));
-    }
+    check_photo_size(photo, k)?;
     if (
         cat.intrinsics.width_px,
         cat.intrinsics.height_px,
@@ -506,8 +495,8 @@ pub fn score(
     Ok(polish::ncc(&fine, &cat.fine, &rot_cam_to_ecef))
 }
 
-fn fine_image(photo: &RgbImage, view: &View, cfg: &BlindConfig) -> Result<photo::WorkImage> {
-    let k = &view.intrinsics;
+/// The photo must be the size its intrinsics describe.
+fn check_photo_size(photo: &RgbImage, k: &Intrinsics) -> Result<()> {
     if photo.dimensions() != (k.width_px, k.height_px) {
         return Err(Error::param(
             "photo",
@@ -520,6 +509,12 @@ fn fine_image(photo: &RgbImage, view: &View, cfg: &BlindConfig) -> Result<photo:
             ),
         ));
     }
+    Ok(())
+}
+
+fn fine_image(photo: &RgbImage, view: &View, cfg: &BlindConfig) -> Result<photo::WorkImage> {
+    let k = &view.intrinsics;
+    check_photo_size(photo, k)?;
     let linear = photo::LinearPhoto::from_rgb(photo);
     let (_, a_polish) = working_pixels(k, cfg);
     photo::WorkImage::new(&linear, k, a_polish, None)

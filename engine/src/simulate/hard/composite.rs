@@ -28,7 +28,6 @@
 //! global texture does.
 
 use std::f64::consts::FRAC_PI_2;
-use std::io::Cursor;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -475,15 +474,7 @@ pub fn load_global_lights(path: &Path) -> Result<Texture> {
 /// (width, height, lights) of an 8-bit sRGB JPEG or PNG.
 fn read_lights(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let reader = || -> Result<image::ImageReader<Cursor<&[u8]>>> {
-        let mut r = image::ImageReader::new(Cursor::new(bytes.as_slice()))
-            .with_guessed_format()
-            .map_err(|e| Error::io(path, e))?;
-        let mut limits = image::Limits::default();
-        limits.max_alloc = Some(MAX_DECODE_BYTES);
-        r.limits(limits);
-        Ok(r)
-    };
+    let reader = || crate::texture::decode::limited_reader(&bytes, path, MAX_DECODE_BYTES);
     match reader()?.format() {
         Some(image::ImageFormat::Jpeg) => crate::camera::exif::check_jpeg_structure(&bytes, path)?,
         Some(image::ImageFormat::Png) => {}
