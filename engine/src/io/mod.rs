@@ -10,6 +10,7 @@ pub mod atomic;
 pub mod dem;
 pub mod mosaic;
 pub mod raster;
+pub mod reference;
 pub mod vrt;
 
 pub use atomic::{sweep_stale_temps, temp_path_for, write_atomic, write_bytes_atomic};

@@ -252,3 +252,75 @@ fn read_exr(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
     };
     Ok((w, h, y))
 }
+
+/// Linear luminance of raster bands read from `path` (row-major, all of
+/// one length) laid out as `layout`, NaN where there is no data.
+///
+/// - Luminance: band 1 as it is, negative values 0; no data where it is not
+///   finite, equals `nodata`, or the alpha band (band 2) is 0.
+/// - sRGB: bands 1–3 decoded (`bits`-bit codes, exact transfer function)
+///   to Y (BT.709), times the alpha band (band 4) as a fraction of its
+///   full scale; no data where alpha is 0 or all three codes equal
+///   `nodata`.
+///
+/// # Errors
+/// Too few bands, or an sRGB code outside `0 ..= 2^bits − 1` (naming the
+/// file, the band and the pixel of the window).
+pub(crate) fn luminance_of_bands(
+    bands: &[Vec<f32>],
+    layout: crate::io::reference::BandLayout,
+    nodata: Option<f64>,
+    path: &Path,
+) -> Result<Vec<f32>> {
+    use crate::io::reference::BandLayout;
+    if bands.len() < layout.band_count() {
+        return Err(Error::decode(
+            path,
+            format!("{} bands read, the layout needs {}", bands.len(), layout.band_count()),
+        ));
+    }
+    let is_nodata = |v: f32| nodata.is_some_and(|nd| f64::from(v) == nd);
+    match layout {
+        BandLayout::Luminance { alpha } => Ok(bands[0]
+            .par_iter()
+            .enumerate()
+            .map(|(k, &v)| {
+                if !v.is_finite() || is_nodata(v) || (alpha && !(bands[1][k] > 0.0)) {
+                    f32::NAN
+                } else {
+                    v.max(0.0)
+                }
+            })
+            .collect()),
+        BandLayout::Srgb { bits, alpha } => {
+            let lut = decode_lut(bits);
+            let max = (lut.len() - 1) as f32;
+            let n = bands[0].len();
+            let code = |b: usize, k: usize| -> Result<usize> {
+                let v = bands[b][k];
+                if !(0.0..=max).contains(&v) {
+                    return Err(Error::decode_at(
+                        path,
+                        format!("band {}, window pixel {k}", b + 1),
+                        format!("value {v} outside 0…{max}: a colour reference is {bits}-bit sRGB"),
+                    ));
+                }
+                Ok(v.round() as usize)
+            };
+            (0..n)
+                .into_par_iter()
+                .map(|k| -> Result<f32> {
+                    let a = if alpha { bands[3][k] / max } else { 1.0 };
+                    if !(a > 0.0) {
+                        return Ok(f32::NAN);
+                    }
+                    if (0..3).all(|b| is_nodata(bands[b][k])) {
+                        return Ok(f32::NAN);
+                    }
+                    let y = luminance(lut[code(0, k)?], lut[code(1, k)?], lut[code(2, k)?]);
+                    Ok(y * a.min(1.0))
+                })
+                .collect()
+        }
+    }
+}

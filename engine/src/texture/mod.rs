@@ -1,12 +1,22 @@
-//! The global night-lights texture: linear luminance on an equirectangular
-//! (plate carrée) grid, with a mip pyramid for filtered sampling.
+//! The night-lights reference: linear luminance on longitude/latitude
+//! (plate carrée) grids with mip pyramids for filtered sampling.
+//!
+//! - [`Texture`] is what the renderer samples: one grid in memory (a global
+//!   2:1 texture loaded whole, as the bundled one), or a stack of regional
+//!   windows over a coarse global grid ([`Texture::stacked`]).
+//! - [`Reference`] is a raster of any size and extent read through GDAL
+//!   (GeoTIFF, COG, VRT of fine regional rasters over a coarse global one,
+//!   or a plain 2:1 JPEG/PNG): it keeps a coarse level of the whole raster
+//!   in memory and reads, per frame, only the windows the frame sees, at
+//!   the overview levels its footprints need ([`Reference::texture_for_camera`]).
 //!
 //! Conventions:
-//! - The grid is global and 2:1 (width = 2 × height). Texel (i, j) covers
+//! - A global grid is 2:1 (width = 2 × height). Texel (i, j) covers
 //!   longitudes [−180 + i·360/W, −180 + (i+1)·360/W) degrees and latitudes
 //!   from 90 − j·180/H down to 90 − (j+1)·180/H; its centre is at
 //!   (i + 0.5, j + 0.5). Column 0 starts at the antimeridian, row 0 at the
 //!   North Pole (GDAL's north-up geotransform `[−180, 360/W, 0, 90, 0, −180/H]`).
+//!   A regional grid is the same over its own rectangle ([`GridExtent`]).
 //! - Values are **linear** luminance, Y = 0.2126 R + 0.7152 G + 0.0722 B of
 //!   linear (decoded) sRGB. For 8-bit images 1.0 is a white pixel, so values
 //!   are in 0..1; floating-point sources (EXR, GeoTIFF) keep their own scale
@@ -15,14 +25,26 @@
 //!   floor) is subtracted at load and the result clamped at 0, so that only
 //!   lights remain. It is in the same linear luminance units.
 //! - Level 0 is the full grid; level k+1 halves each side (rounding up) by
-//!   area averaging, down to 1×1.
+//!   area averaging, down to 1×1 (a window of a [`Reference`] stops at the
+//!   level of the coarse grid beneath it).
 
 mod decode;
+mod grid;
+mod reference;
 mod resample;
 pub mod srgb;
 
-use std::f64::consts::{FRAC_PI_2, PI, TAU};
+use std::f64::consts::FRAC_PI_2;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+pub use grid::GridExtent;
+pub use reference::{
+    LinearWindow, Reference, ReferenceOptions, WindowReport, visible_disc_bounds,
+};
+use grid::Grid;
+#[cfg(test)]
+use grid::{fast_log2, fract_floor};
 
 use crate::{Error, Result};
 
@@ -73,123 +95,6 @@ impl Default for TextureOptions {
     }
 }
 
-/// One level of the pyramid, row-major from the North Pole.
-#[derive(Clone)]
-struct Level {
-    width: usize,
-    height: usize,
-    texels: Vec<f32>,
-    /// `width`, `height` and `height − 1` as f64 (conversions kept out of
-    /// the sampler).
-    width_f: f64,
-    height_f: f64,
-    y_max: f64,
-}
-
-impl Level {
-    fn new(width: usize, height: usize, texels: Vec<f32>) -> Level {
-        Level {
-            width,
-            height,
-            texels,
-            width_f: width as f64,
-            height_f: height as f64,
-            y_max: height.saturating_sub(1) as f64,
-        }
-    }
-
-    /// The two texel rows around the normalised latitude `v` ∈ [0, 1]
-    /// (south from the North Pole), for bilinear taps along a parallel.
-    /// Rows clamp at the poles.
-    #[inline]
-    fn rows(&self, v: f64) -> Rows<'_> {
-        let (w, h) = (self.width, self.height);
-        // Texel centres sit at +0.5; `y` ∈ [0, h − 1], so truncation is
-        // floor. Compare-and-select clamps (a NaN would stay NaN and cast to
-        // row 0) are cheaper than `f64::clamp`'s NaN rules, and the casts go
-        // through i32 (a level is far below 2³¹ texels on a side) because
-        // f64 → usize takes three times the instructions on x86-64.
-        let y = v * self.height_f - 0.5;
-        let y = if y < 0.0 { 0.0 } else { y };
-        let y = if y > self.y_max { self.y_max } else { y };
-        let j0 = (y as i32 as usize).min(h - 1);
-        let j1 = (j0 + 1).min(h - 1);
-        Rows {
-            r0: &self.texels[j0 * w..(j0 + 1) * w],
-            r1: &self.texels[j1 * w..(j1 + 1) * w],
-            fy: (y - j0 as i32 as f64) as f32,
-            width_f: self.width_f,
-        }
-    }
-}
-
-/// Two adjacent texel rows of a level and the weight of the lower one: the
-/// latitude half of a bilinear lookup, shared by all taps of a sample.
-struct Rows<'a> {
-    r0: &'a [f32],
-    r1: &'a [f32],
-    fy: f32,
-    width_f: f64,
-}
-
-impl Rows<'_> {
-    /// Bilinear interpolation between the four nearest texel centres at the
-    /// normalised longitude `u` ∈ [0, 1] (east from the antimeridian, already
-    /// wrapped); longitude wraps.
-    #[inline]
-    fn at(&self, u: f64) -> f32 {
-        let (r0, r1) = (self.r0, self.r1);
-        let w = r0.len();
-        // x = u·w − 0.5 ≥ −0.5 is the position between texel centres; with
-        // x1 = x + 1 ≥ 0 truncation is floor, and column i − 1 of x1 is
-        // column floor(x) of x, where −1 is the last column. The `min` only
-        // guards against u outside [0, 1]; with it the compiler sees that
-        // i0, i1 < w and drops the bounds checks.
-        let x1 = u * self.width_f + 0.5;
-        let i = (x1 as i32 as usize).min(w);
-        let fx = (x1 - i as i32 as f64) as f32;
-        let i0 = if i == 0 { w - 1 } else { i - 1 };
-        let i1 = if i == w { 0 } else { i };
-        let top = r0[i0] + fx * (r0[i1] - r0[i0]);
-        let bottom = r1[i0] + fx * (r1[i1] - r1[i0]);
-        top + self.fy * (bottom - top)
-    }
-}
-
-/// `x − ⌊x⌋` ∈ [0, 1] without a libm call (`f64::floor` is a function call
-/// on baseline x86-64). Values already in [0, 1) — every longitude a
-/// lat/lon map holds — return at once; others are truncated through i64
-/// and corrected for negatives.
-#[inline(always)]
-fn fract_floor(x: f64) -> f64 {
-    if (0.0..1.0).contains(&x) {
-        x
-    } else if x.abs() < 4.0e15 {
-        let t = x as i64 as f64;
-        let f = if t > x { t - 1.0 } else { t };
-        x - f
-    } else {
-        // Beyond 2^52 every f64 is an integer (and infinities/NaN are not
-        // passed here): position 0.
-        0.0
-    }
-}
-
-/// log2 of a positive, finite `x` from its exponent bits and a degree-5
-/// polynomial of the mantissa (least squares on [1, 2), max error 1.7e-5,
-/// exact at powers of two), in place of a libm call. Only the mip level
-/// comes from it, where 2e-5 of a level is invisible.
-#[inline(always)]
-fn fast_log2(x: f32) -> f32 {
-    let bits = x.to_bits();
-    let e = ((bits >> 23) & 0xff) as i32 - 127;
-    let m = f32::from_bits((bits & 0x007f_ffff) | 0x3f80_0000) - 1.0;
-    let p = m
-        * (1.441_879_9
-            + m * (-0.708_865_2 + m * (0.415_245_56 + m * (-0.193_516_53 + m * 0.045_268_293))));
-    e as f32 + p
-}
-
 /// cos φ for a latitude in [−π/2, π/2], as sin(π/2 − |φ|) by its Taylor
 /// series to the 13th power (error < 1e-9; relative accuracy is kept near the
 /// poles, and the pole itself gives exactly 0), evaluated in Estrin's scheme
@@ -205,13 +110,22 @@ pub(crate) fn cos_lat(lat_rad: f64) -> f64 {
     c * (lo + c8 * hi)
 }
 
-/// A global equirectangular luminance texture with its mip pyramid.
+/// A night-lights texture: one grid or a stack of grids, each with its mip
+/// pyramid.
+///
+/// A texture loaded from a file ([`Texture::load`]) or built from a global
+/// 2:1 buffer ([`Texture::from_luminance`]) is one global grid. A
+/// [`Reference`] builds, per frame, a *stack*: regional windows at the
+/// resolutions the frame needs, finest first, over its coarse global level.
+/// A stack samples each point from the first grid that holds the whole
+/// filter of that sample (see [`Texture::sample`]), so it gives what one
+/// grid at the finest resolution would give wherever the windows reach.
+/// Grids are shared (`Arc`): cloning a texture or stacking windows over
+/// the coarse level copies no texel.
 #[derive(Clone)]
 pub struct Texture {
-    levels: Vec<Level>,
-    /// [`Texture::texel_rad`], and its inverse (level-0 texels per radian).
-    texel_rad: f64,
-    inv_texel_rad: f64,
+    /// Never empty; the last grid serves what the others do not.
+    grids: Vec<Arc<Grid>>,
     source: PathBuf,
     black_level: f32,
 }
@@ -220,9 +134,10 @@ impl std::fmt::Debug for Texture {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Texture")
             .field("source", &self.source)
+            .field("grids", &self.grids.len())
             .field("width", &self.width())
             .field("height", &self.height())
-            .field("levels", &self.levels.len())
+            .field("levels", &self.level_count())
             .field("black_level", &self.black_level)
             .finish()
     }
@@ -240,7 +155,8 @@ impl Texture {
     /// `R`,`G`,`B`, linear), or GeoTIFF / any GDAL raster on a global lon/lat
     /// grid (1 band = linear luminance, 3–4 bands = 8-bit sRGB + alpha;
     /// nodata → 0). The format is taken from the file's first bytes, not its
-    /// name.
+    /// name. The whole file is decoded: for large or regional rasters use a
+    /// [`Reference`], which reads windows.
     ///
     /// # Errors
     /// [`Error::Io`], [`Error::Decode`] naming the file (unknown format,
@@ -275,13 +191,7 @@ impl Texture {
         opts: &TextureOptions,
     ) -> Result<Texture> {
         check_grid(width, height, data.len(), source)?;
-        if let Some(bad) = data.iter().position(|v| !v.is_finite()) {
-            return Err(Error::decode_at(
-                source,
-                format!("texel ({}, {})", bad % width, bad / width),
-                format!("value {} is not finite", data[bad]),
-            ));
-        }
+        check_finite(&data, width, source)?;
         let (mut width, mut height, mut data) = (width, height, data);
         if let Some(max_w) = opts.max_width {
             let target = max_w & !1;
@@ -296,42 +206,85 @@ impl Texture {
                 (width, height) = (target, target / 2);
             }
         }
-        let black_level = match opts.black_level {
-            BlackLevel::None => 0.0,
-            BlackLevel::Fixed(b) if b.is_finite() => b,
-            BlackLevel::Fixed(b) => {
-                return Err(Error::param("black level", format!("{b} is not finite")));
-            }
-            BlackLevel::Auto => estimate_black_level(&data, BlackLevel::AUTO_PERCENTILE),
-        };
-        if black_level != 0.0 {
-            for v in &mut data {
-                *v = (*v - black_level).max(0.0);
-            }
-        }
-        let mut levels = vec![Level::new(width, height, data)];
-        while let Some(last) = levels.last().filter(|l| l.width > 1 || l.height > 1) {
-            let (w, h) = (last.width.div_ceil(2), last.height.div_ceil(2));
-            let texels = resample::resample_area(&last.texels, last.width, last.height, w, h);
-            levels.push(Level::new(w, h, texels));
-        }
+        let black_level = resolve_black_level(opts.black_level, &data)?;
+        subtract_black_level(&mut data, black_level);
         Ok(Texture {
-            texel_rad: PI / height as f64,
-            inv_texel_rad: height as f64 / PI,
-            levels,
+            grids: vec![Arc::new(Grid::new(
+                GridExtent::global(width, height),
+                data,
+                None,
+            ))],
             source: source.to_path_buf(),
             black_level,
         })
     }
 
-    /// Width of level 0 in texels.
-    pub fn width(&self) -> usize {
-        self.levels[0].width
+    /// A one-grid texture over any lon/lat rectangle `extent` (regional or
+    /// global) from its level-0 linear luminance (row-major from the north
+    /// edge, finite, taken as it is), with mip levels down to 1×1 or to
+    /// `max_level`. `black_level` is only recorded (it says what was
+    /// subtracted before). Outside the extent it samples 0.
+    ///
+    /// # Errors
+    /// [`Error::Decode`] naming `source`: an extent off the globe or empty,
+    /// a buffer of the wrong length, a value that is not finite.
+    pub fn from_grid(
+        extent: GridExtent,
+        data: Vec<f32>,
+        source: &Path,
+        max_level: Option<usize>,
+        black_level: f32,
+    ) -> Result<Texture> {
+        extent.validate(source)?;
+        if extent.width.checked_mul(extent.height) != Some(data.len()) {
+            return Err(Error::decode(
+                source,
+                format!(
+                    "{}×{} grid with {} values",
+                    extent.width,
+                    extent.height,
+                    data.len()
+                ),
+            ));
+        }
+        check_finite(&data, extent.width, source)?;
+        Ok(Texture {
+            grids: vec![Arc::new(Grid::new(extent, data, max_level))],
+            source: source.to_path_buf(),
+            black_level,
+        })
     }
 
-    /// Height of level 0 in texels (width / 2).
+    /// The stack of `windows` (finest first) over `base`: every grid of
+    /// each window, then `base`'s. Source and black level are `base`'s.
+    pub fn stacked(windows: &[Texture], base: &Texture) -> Texture {
+        let grids = windows
+            .iter()
+            .flat_map(|w| w.grids.iter().cloned())
+            .chain(base.grids.iter().cloned())
+            .collect();
+        Texture {
+            grids,
+            source: base.source.clone(),
+            black_level: base.black_level,
+        }
+    }
+
+    /// The same texture under another name (messages, [`Texture::source`]).
+    pub fn with_source(mut self, source: &Path) -> Texture {
+        self.source = source.to_path_buf();
+        self
+    }
+
+    /// Width of level 0 of the first (finest) grid, texels.
+    pub fn width(&self) -> usize {
+        self.grids[0].levels[0].width
+    }
+
+    /// Height of level 0 of the first grid (width / 2 for a global 2:1
+    /// texture).
     pub fn height(&self) -> usize {
-        self.levels[0].height
+        self.grids[0].levels[0].height
     }
 
     /// The file (or name) the texture came from.
@@ -344,22 +297,44 @@ impl Texture {
         self.black_level
     }
 
-    /// Number of mip levels (level 0 … 1×1).
+    /// Number of mip levels of the first grid (level 0 … its last).
     pub fn level_count(&self) -> usize {
-        self.levels.len()
+        self.grids[0].levels.len()
     }
 
-    /// Level `k` as (width, height, row-major texels from the North Pole).
+    /// Level `k` of the first grid as (width, height, row-major texels from
+    /// the north edge).
     pub fn level(&self, k: usize) -> Option<(usize, usize, &[f32])> {
-        self.levels
+        self.grids[0]
+            .levels
             .get(k)
             .map(|l| (l.width, l.height, l.texels.as_slice()))
     }
 
-    /// Angular size of a level-0 texel, radians: π/H of latitude, the same
-    /// 2π/W of longitude (cos φ times that on the ground east–west).
+    /// Number of grids (1 unless stacked).
+    pub fn grid_count(&self) -> usize {
+        self.grids.len()
+    }
+
+    /// Where grid `i` lies (0 = the finest, the last = the base).
+    pub fn grid_extent(&self, i: usize) -> Option<GridExtent> {
+        self.grids.get(i).map(|g| g.extent)
+    }
+
+    /// Texels held by every grid's pyramid (memory ≈ 4 bytes each).
+    pub fn texel_count(&self) -> usize {
+        self.grids
+            .iter()
+            .flat_map(|g| g.levels.iter())
+            .map(|l| l.texels.len())
+            .sum()
+    }
+
+    /// Angular size of a level-0 texel of the first grid north–south,
+    /// radians (π/H for a global 2:1 texture, which has square texels: the
+    /// same 2π/W of longitude, cos φ times that on the ground east–west).
     pub fn texel_rad(&self) -> f64 {
-        self.texel_rad
+        self.grids[0].dlat_rad()
     }
 
     /// Filtered luminance at (`lat_rad`, `lon_rad`) for an output pixel that
@@ -377,6 +352,10 @@ impl Texture {
     /// Longitude wraps at the antimeridian; latitude is clamped to ±90°
     /// and rows clamp at the poles. A footprint at or below one texel (or
     /// not positive) samples level 0. Non-finite coordinates give 0.
+    ///
+    /// In a stack, the sample comes from the first grid that holds all the
+    /// texels this filter reads at a level it has; the last grid serves the
+    /// rest (clamping at its edges). Outside every grid it is 0.
     #[inline]
     pub fn sample(&self, lat_rad: f64, lon_rad: f64, footprint_rad: f64) -> f32 {
         if !(lat_rad.is_finite() && lon_rad.is_finite()) {
@@ -403,84 +382,52 @@ impl Texture {
         cos_lat: f64,
         footprint2_rad2: f64,
     ) -> f32 {
-        // Normalised coordinates: u east from the antimeridian (wrapped per
-        // tap below), v south from the North Pole.
-        let v = (FRAC_PI_2 - lat_rad) * (1.0 / PI);
-        let u = fract_floor((lon_rad + PI) * (1.0 / TAU));
-        // The east–west extent fp / cos φ is at least the north–south one
-        // (and when clamped to the whole parallel it is 2H texels), so
-        // fp / cos φ ≤ 1 texel is magnification both ways: one tap, level 0.
-        // That is most pixels of a render at or above the texture's
-        // resolution; the test is squared to avoid the root and the division.
-        let ct = cos_lat * self.texel_rad;
-        if footprint2_rad2 <= ct * ct {
-            return self.levels[0].rows(v).at(u);
-        }
-        let fp = footprint2_rad2.sqrt();
-        // Extents in level-0 texels (a texel is π/H = 2π/W radians both ways).
-        // cos φ is 0 at the pole: the whole parallel. Divisions are kept off
-        // this path where a multiplication does (they sit on the chain that
-        // leads to the texel loads).
-        let ew_rad = (fp / cos_lat.max(1e-300)).min(TAU);
-        let ew = ew_rad * self.inv_texel_rad;
-        let ns = fp * self.inv_texel_rad;
-        let ratio = if ns > 1.0 { ew / ns } else { ew };
-        let taps = if ratio > 1.5 {
-            // ⌈ratio − 0.5⌉, capped (positive, so truncation + 1 unless exact).
-            let r = (ratio - 0.5).min(Self::MAX_ANISOTROPY as f64);
-            let c = r as i32 as usize;
-            if (c as f64) < r { c + 1 } else { c }
-        } else {
-            1
+        let Some((base, windows)) = self.grids.split_last() else {
+            return 0.0;
         };
-        let inv_taps = INV_TAPS[taps];
-        let lod = fast_log2(ns.max(ew * inv_taps) as f32);
-        // The two levels around `lod` (log2 of the wanted texel size in
-        // level-0 texels; ≤ 0 is level 0) and the weight of the coarser.
-        let last = self.levels.len() - 1;
-        let (k, t) = if !(lod > 0.0) {
-            (0, 0.0)
-        } else if lod >= last as f32 {
-            (last, 0.0)
-        } else {
-            let k = lod as i32 as usize;
-            (k, lod - k as f32)
-        };
-        let fine = self.levels[k].rows(v);
-        let coarse = (t != 0.0).then(|| self.levels[k + 1].rows(v));
-        let trilinear = |u: f64| -> f32 {
-            let a = fine.at(u);
-            match &coarse {
-                Some(c) => a + t * (c.at(u) - a),
-                None => a,
+        for g in windows {
+            if let Some(v) = g.sample::<true>(lat_rad, lon_rad, cos_lat, footprint2_rad2) {
+                return v;
             }
-        };
-        if taps == 1 {
-            return trilinear(u);
         }
-        // Taps at the centres of `taps` equal parts of the east–west extent.
-        let step = ew_rad * (1.0 / TAU) * inv_taps;
-        let first = u - 0.5 * ew_rad * (1.0 / TAU) + 0.5 * step;
-        let sum: f32 = (0..taps)
-            .map(|m| trilinear(fract_floor(first + m as f64 * step)))
-            .sum();
-        sum * inv_taps as f32
+        base.sample::<false>(lat_rad, lon_rad, cos_lat, footprint2_rad2)
+            .unwrap_or(0.0)
     }
 
     /// Most taps [`Texture::sample`] spreads along a parallel.
-    pub const MAX_ANISOTROPY: usize = 16;
+    pub const MAX_ANISOTROPY: usize = grid::MAX_ANISOTROPY;
 }
 
-/// 1 / n for every tap count n of [`Texture::sample`] (index 0 unused).
-const INV_TAPS: [f64; Texture::MAX_ANISOTROPY + 1] = {
-    let mut t = [0.0; Texture::MAX_ANISOTROPY + 1];
-    let mut n = 1;
-    while n <= Texture::MAX_ANISOTROPY {
-        t[n] = 1.0 / n as f64;
-        n += 1;
+/// Every value finite, or a decode error naming the first bad texel.
+fn check_finite(data: &[f32], width: usize, source: &Path) -> Result<()> {
+    if let Some(bad) = data.iter().position(|v| !v.is_finite()) {
+        return Err(Error::decode_at(
+            source,
+            format!("texel ({}, {})", bad % width.max(1), bad / width.max(1)),
+            format!("value {} is not finite", data[bad]),
+        ));
     }
-    t
-};
+    Ok(())
+}
+
+/// The floor a [`BlackLevel`] asks for over `data` (finite values only).
+pub(crate) fn resolve_black_level(b: BlackLevel, data: &[f32]) -> Result<f32> {
+    match b {
+        BlackLevel::None => Ok(0.0),
+        BlackLevel::Fixed(b) if b.is_finite() => Ok(b),
+        BlackLevel::Fixed(b) => Err(Error::param("black level", format!("{b} is not finite"))),
+        BlackLevel::Auto => Ok(estimate_black_level(data, BlackLevel::AUTO_PERCENTILE)),
+    }
+}
+
+/// Subtract the floor and clamp at 0 (NaN stays NaN).
+pub(crate) fn subtract_black_level(data: &mut [f32], black_level: f32) {
+    if black_level != 0.0 {
+        for v in data.iter_mut() {
+            *v = (*v - black_level).max(0.0);
+        }
+    }
+}
 
 /// A global grid must be non-empty, 2:1 and hold width × height values.
 fn check_grid(width: usize, height: usize, len: usize, source: &Path) -> Result<()> {
@@ -505,7 +452,12 @@ fn check_grid(width: usize, height: usize, len: usize, source: &Path) -> Result<
 /// subsample of at most ~4 M values (deterministic), clamped at 0.
 fn estimate_black_level(data: &[f32], percentile: f64) -> f32 {
     let stride = (data.len() / 4_000_000).max(1);
-    let mut v: Vec<f32> = data.iter().step_by(stride).copied().collect();
+    let mut v: Vec<f32> = data
+        .iter()
+        .step_by(stride)
+        .copied()
+        .filter(|v| v.is_finite())
+        .collect();
     if v.is_empty() {
         return 0.0;
     }

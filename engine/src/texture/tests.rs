@@ -1,3 +1,5 @@
+use std::f64::consts::{FRAC_PI_2, PI, TAU};
+
 use super::srgb::{decode_lut, luminance};
 use super::*;
 use crate::testing::{repo_data, shared_data};
