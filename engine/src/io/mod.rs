@@ -10,6 +10,7 @@ pub mod atomic;
 pub mod dem;
 pub mod mosaic;
 pub mod raster;
+pub mod refbuild;
 pub mod reference;
 pub mod vrt;
 

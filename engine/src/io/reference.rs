@@ -244,7 +244,7 @@ impl WindowReader {
     /// The level-0 pixels `[x, x + w) × [y, y + h)` (inside the raster)
     /// of every band of the layout, resampled to `out_w` × `out_h` by area
     /// averaging (GDAL uses the overviews that fit; nodata is left out of
-    /// the averages), row-major f32.
+    /// the averages), row-major f32; at full resolution, bilinear.
     ///
     /// # Errors
     /// A window outside the raster or an empty one; GDAL failing to read
@@ -279,10 +279,14 @@ impl WindowReader {
                 ),
             ));
         }
+        // Reduced: area averages. At full resolution a plain raster is
+        // copied as it is; bilinear only matters for the sources of a VRT
+        // that are coarser than it (a global raster under fine regional
+        // ones), which it interpolates instead of repeating.
         let alg = if out_w < w || out_h < h {
             ResampleAlg::Average
         } else {
-            ResampleAlg::NearestNeighbour
+            ResampleAlg::Bilinear
         };
         let mut bands = Vec::with_capacity(self.info.layout.band_count());
         for b in 1..=self.info.layout.band_count() {

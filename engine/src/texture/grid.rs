@@ -302,6 +302,10 @@ pub(super) struct Grid {
     /// filter inside, rows clamp at the pole as on a global grid.
     open_north: bool,
     open_south: bool,
+    /// Which edges (north, south, west, east) are where the data itself
+    /// ends: a filter clamps there as on the whole raster, so a strict
+    /// lookup need not stay inside on that side.
+    data_edges: [bool; 4],
     lon_west: f64,
     lat_north: f64,
     /// 1 / the spans (normalised coordinates).
@@ -320,8 +324,14 @@ pub(super) struct Grid {
 impl Grid {
     /// A grid over `extent` (validated by the caller) from its level-0
     /// texels, with mip levels down to 1×1 or `max_level` (level 0 only
-    /// when 0).
-    pub(super) fn new(extent: GridExtent, texels: Vec<f32>, max_level: Option<usize>) -> Grid {
+    /// when 0); `data_edges` (north, south, west, east) say where the data
+    /// ends at the grid's edge (see [`Grid::sample`]).
+    pub(super) fn new(
+        extent: GridExtent,
+        texels: Vec<f32>,
+        max_level: Option<usize>,
+        data_edges: [bool; 4],
+    ) -> Grid {
         let (width, height) = (extent.width, extent.height);
         let mut levels = vec![Level::new(width, height, texels)];
         while let Some(last) = levels.last().filter(|l| l.width > 1 || l.height > 1) {
@@ -343,6 +353,7 @@ impl Grid {
             wrap,
             open_north: extent.lat_north_rad >= FRAC_PI_2 - tol,
             open_south: extent.lat_south_rad() <= -FRAC_PI_2 + tol,
+            data_edges,
             lon_west: extent.lon_west_rad,
             lat_north: extent.lat_north_rad,
             inv_span_lon: 1.0 / span_lon,
@@ -369,8 +380,8 @@ impl Grid {
     ///
     /// With `STRICT`, `None` unless the grid holds everything the filter
     /// reads: the bilinear lookups of every tap inside its texels (no edge
-    /// clamping, on any side that is not a pole or, when wrapping, a seam)
-    /// and a mip level within its pyramid. That is the test by which a
+    /// clamping, on any side that is not a pole, a seam of a wrapping grid
+    /// or where the data ends) and a mip level within its pyramid. That is the test by which a
     /// stack hands a sample to the next (coarser) grid. Without `STRICT`
     /// the grid serves anything inside its extent (edges clamp, levels
     /// beyond the last use the last) and `None` means outside.
@@ -485,13 +496,15 @@ impl Grid {
     /// inside the texels (sides that wrap or end at a pole always do).
     #[inline(always)]
     fn holds(&self, u: f64, v: f64, reach_x: f64, reach_y: f64) -> bool {
+        let [n, s, w, e] = self.data_edges;
         let y = v * self.height_f;
-        let ns_ok = (self.open_north || y >= reach_y) && (self.open_south || y + reach_y <= self.height_f);
+        let ns_ok = (self.open_north || n || y >= reach_y)
+            && (self.open_south || s || y + reach_y <= self.height_f);
         if self.wrap {
             return ns_ok;
         }
         let x = u * self.width_f;
-        ns_ok && x >= reach_x && x + reach_x <= self.width_f
+        ns_ok && (w || x >= reach_x) && (e || x + reach_x <= self.width_f)
     }
 }
 

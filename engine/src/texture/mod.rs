@@ -9,6 +9,8 @@
 //!   or a plain 2:1 JPEG/PNG): it keeps a coarse level of the whole raster
 //!   in memory and reads, per frame, only the windows the frame sees, at
 //!   the overview levels its footprints need ([`Reference::texture_for_camera`]).
+//! - [`build`] turns downloaded products into a tiled luminance COG with
+//!   overviews, or a VRT over several (`issgeo reference build`).
 //!
 //! Conventions:
 //! - A global grid is 2:1 (width = 2 × height). Texel (i, j) covers
@@ -28,6 +30,7 @@
 //!   area averaging, down to 1×1 (a window of a [`Reference`] stops at the
 //!   level of the coarse grid beneath it).
 
+pub mod build;
 mod decode;
 mod grid;
 mod reference;
@@ -213,6 +216,7 @@ impl Texture {
                 GridExtent::global(width, height),
                 data,
                 None,
+                [true; 4],
             ))],
             source: source.to_path_buf(),
             black_level,
@@ -235,6 +239,22 @@ impl Texture {
         max_level: Option<usize>,
         black_level: f32,
     ) -> Result<Texture> {
+        Texture::window(extent, data, source, max_level, black_level, [true; 4])
+    }
+
+    /// [`Texture::from_grid`] for a window of a larger raster, to be
+    /// stacked over coarser grids: `data_edges` (north, south, west, east)
+    /// say which of its edges are the raster's own. On the others a sample
+    /// whose filter would reach past the edge is left to the next grid of
+    /// the stack ([`Texture::sample`]).
+    pub(crate) fn window(
+        extent: GridExtent,
+        data: Vec<f32>,
+        source: &Path,
+        max_level: Option<usize>,
+        black_level: f32,
+        data_edges: [bool; 4],
+    ) -> Result<Texture> {
         extent.validate(source)?;
         if extent.width.checked_mul(extent.height) != Some(data.len()) {
             return Err(Error::decode(
@@ -249,7 +269,7 @@ impl Texture {
         }
         check_finite(&data, extent.width, source)?;
         Ok(Texture {
-            grids: vec![Arc::new(Grid::new(extent, data, max_level))],
+            grids: vec![Arc::new(Grid::new(extent, data, max_level, data_edges))],
             source: source.to_path_buf(),
             black_level,
         })

@@ -420,9 +420,13 @@ impl Reference {
             return Ok(self.coarse.clone());
         }
         let mut level = level_for(texel_rad, self.extent.dlat_rad()).min(self.coarse_level);
+        // Room for the filter of every footprint up to the coarse level's
+        // texel (1.5 of its texels, plus half the east–west extent), so
+        // that inside `bounds` no sample falls to the coarse level early.
+        let coarse_texel = self.extent.dlat_rad() * (1u64 << self.coarse_level) as f64;
+        let bounds = widen(bounds, 3.0 * coarse_texel);
         while level < self.coarse_level {
-            let texel = self.extent.dlat_rad() * (1u64 << level) as f64;
-            let plan = self.region_plan(widen(bounds, 4.0 * texel), level);
+            let plan = self.region_plan(bounds, level);
             match plan {
                 None => break,
                 Some(p) if p.texels() <= self.opts.max_window_texels => {
@@ -599,12 +603,13 @@ impl Reference {
             .map(|p| {
                 let mut v = read_plan_with(&reader, p)?;
                 finish_values(&mut v, b);
-                Texture::from_grid(
+                Texture::window(
                     p.extent(&self.extent),
                     v,
                     &self.path,
                     Some(self.coarse_level - p.level),
                     b,
+                    p.data_edges(),
                 )
             })
             .collect()
@@ -724,6 +729,19 @@ impl WindowPlan {
             (self.r1 * s).min(self.raster_height),
         )
     }
+    /// Which of the window's edges (north, south, west, east) are the
+    /// raster's.
+    fn data_edges(&self) -> [bool; 4] {
+        let full = self.wraps && self.cols() >= self.level_width;
+        let edge_cols = !self.wraps || full;
+        [
+            self.r0 == 0,
+            self.r1 >= self.raster_height.div_ceil(1 << self.level),
+            edge_cols && self.c0 <= 0,
+            edge_cols && self.c1 >= self.level_width as i64,
+        ]
+    }
+
     /// Where the window lies (level-0 texel edges of the raster `e`).
     fn extent(&self, e: &GridExtent) -> GridExtent {
         let (y0, y1) = self.level0_rows();
