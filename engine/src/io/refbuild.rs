@@ -43,7 +43,7 @@ pub struct BuildInput {
     pub width: usize,
     pub height: usize,
     pub band_count: usize,
-    /// GDAL data type of band 1 ("UInt8", "Float32", …).
+    /// GDAL data type of band 1 ("Byte", "UInt16", "Float32", …).
     pub data_type: String,
     /// The file's own geotransform (None when it has none).
     pub geotransform: Option<GeoTransform>,
@@ -184,7 +184,7 @@ impl BuildInput {
             .ok()
             .filter(|gt| *gt != [0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
         Ok(BuildInput {
-            data_type: format!("{:?}", band.band_type()),
+            data_type: band.band_type().name(),
             crs_wkt: ds.projection(),
             file: file.to_path_buf(),
             layer,
@@ -422,22 +422,97 @@ pub fn crs_needs_reprojection(wkt: &str, file: &Path) -> Result<Option<String>> 
     Ok(None)
 }
 
-/// Write the VRT `out` over `sources` (COGs in EPSG:4326), atomically, at
-/// the finest source's resolution: later sources are drawn over earlier
-/// ones (give them coarse to fine). Source paths are relative to the VRT
-/// when they lie under its folder.
+/// Write the VRT `out` over `sources` (single-band lon/lat rasters, e.g.
+/// the COGs of a build), atomically, at the finest source's resolution over
+/// the union of their extents: later sources are drawn over earlier ones
+/// (give them coarse to fine), their no-data (NaN) pixels let the ones
+/// below show. Each source says how it is resampled (GDAL honours it on
+/// every read): "average" for sources at the VRT's resolution, whose
+/// overviews then give exact reductions; "bilinear" for coarser ones,
+/// interpolated where the VRT is read finer than they are and filtered
+/// (GDAL widens the kernel) where it is read coarser. Source paths are
+/// relative to the VRT when they lie under its folder.
 pub fn write_reference_vrt(out: &Path, sources: &[PathBuf]) -> Result<()> {
-    use gdal::programs::raster::{BuildVRTOptions, build_vrt};
     if sources.is_empty() {
         return Err(Error::no_data(format!("{}: no raster to put in the VRT", out.display())));
     }
-    let datasets = sources
+    struct Src {
+        path: PathBuf,
+        w: usize,
+        h: usize,
+        gt: GeoTransform,
+    }
+    let mut srcs = Vec::new();
+    for p in sources {
+        let ds = open_dataset(p)?;
+        let (w, h) = ds.raster_size();
+        let gt = ds.geo_transform().map_err(|e| gdal_err(p, e))?;
+        if ds.raster_count() != 1 || !(gt[1] > 0.0 && gt[5] < 0.0 && gt[2] == 0.0 && gt[4] == 0.0) {
+            return Err(Error::decode(
+                p,
+                "a VRT source must be one north-up band (a COG of `issgeo reference build`)",
+            ));
+        }
+        srcs.push(Src {
+            path: p.clone(),
+            w,
+            h,
+            gt,
+        });
+    }
+    let dx = srcs.iter().map(|s| s.gt[1]).fold(f64::INFINITY, f64::min);
+    let dy = srcs.iter().map(|s| -s.gt[5]).fold(f64::INFINITY, f64::min);
+    let x0 = srcs.iter().map(|s| s.gt[0]).fold(f64::INFINITY, f64::min);
+    let x1 = srcs
         .iter()
-        .map(|p| open_dataset(p))
-        .collect::<Result<Vec<Dataset>>>()?;
-    crate::io::write_atomic(out, |tmp| {
-        let opts = BuildVRTOptions::new(["-resolution", "highest"]).map_err(|e| gdal_err(out, e))?;
-        let ds = build_vrt(Some(tmp), &datasets, Some(opts)).map_err(|e| gdal_err(out, e))?;
-        ds.close().map_err(|e| gdal_err(out, e))
-    })
+        .map(|s| s.gt[0] + s.w as f64 * s.gt[1])
+        .fold(f64::NEG_INFINITY, f64::max);
+    let y1 = srcs.iter().map(|s| s.gt[3]).fold(f64::NEG_INFINITY, f64::max);
+    let y0 = srcs
+        .iter()
+        .map(|s| s.gt[3] + s.h as f64 * s.gt[5])
+        .fold(f64::INFINITY, f64::min);
+    let (w, h) = (
+        ((x1 - x0) / dx).round().max(1.0) as usize,
+        ((y1 - y0) / dy).round().max(1.0) as usize,
+    );
+    let wkt = SpatialRef::from_epsg(4326)
+        .and_then(|s| s.to_wkt())
+        .map_err(|e| gdal_err(out, e))?;
+    let esc = |t: &str| {
+        t.replace('&', "&amp;")
+            .replace('<', "&lt;")
+            .replace('>', "&gt;")
+            .replace('"', "&quot;")
+    };
+    let dir = out.parent().unwrap_or(Path::new(""));
+    let mut xml = format!(
+        "<VRTDataset rasterXSize=\"{w}\" rasterYSize=\"{h}\">\n  <SRS dataAxisToSRSAxisMapping=\"2,1\">{}</SRS>\n  <GeoTransform>{x0:.17e}, {dx:.17e}, 0, {y1:.17e}, 0, {:.17e}</GeoTransform>\n  <VRTRasterBand dataType=\"Float32\" band=\"1\">\n    <NoDataValue>nan</NoDataValue>\n    <Description>luminance</Description>\n",
+        esc(&wkt),
+        -dy
+    );
+    for s in &srcs {
+        let (name, relative) = match s.path.strip_prefix(dir) {
+            Ok(r) if !dir.as_os_str().is_empty() => (r.to_path_buf(), 1),
+            _ => (s.path.clone(), 0),
+        };
+        let same_res = (s.gt[1] / dx - 1.0).abs() < 0.01 && (-s.gt[5] / dy - 1.0).abs() < 0.01;
+        xml.push_str(&format!(
+            "    <ComplexSource resampling=\"{}\">\n      <SourceFilename relativeToVRT=\"{relative}\">{}</SourceFilename>\n      <SourceBand>1</SourceBand>\n      <SourceProperties RasterXSize=\"{}\" RasterYSize=\"{}\" DataType=\"Float32\" BlockXSize=\"512\" BlockYSize=\"512\" />\n      <SrcRect xOff=\"0\" yOff=\"0\" xSize=\"{}\" ySize=\"{}\" />\n      <DstRect xOff=\"{:.10}\" yOff=\"{:.10}\" xSize=\"{:.10}\" ySize=\"{:.10}\" />\n      <NODATA>nan</NODATA>\n    </ComplexSource>\n",
+            if same_res { "average" } else { "bilinear" },
+            esc(&name.to_string_lossy()),
+            s.w,
+            s.h,
+            s.w,
+            s.h,
+            (s.gt[0] - x0) / dx,
+            (y1 - s.gt[3]) / dy,
+            s.w as f64 * s.gt[1] / dx,
+            s.h as f64 * -s.gt[5] / dy,
+        ));
+    }
+    xml.push_str("  </VRTRasterBand>\n</VRTDataset>\n");
+    crate::io::write_bytes_atomic(out, xml.as_bytes())?;
+    // GDAL must read what was written.
+    open_dataset(out).map(|_| ())
 }

@@ -58,6 +58,12 @@ pub struct RasterInfo {
     pub overviews: usize,
     /// GDAL's data type of band 1 ("Byte", "Float32", …).
     pub data_type: String,
+    /// A VRT whose every source says how it is resampled (`resampling=`,
+    /// as `issgeo reference build` and `gdalbuildvrt -r` write): reduced
+    /// reads let the sources reduce themselves from their overviews.
+    /// Without it GDAL averages a reduced VRT read from full resolution —
+    /// right, but slow for a large VRT.
+    pub vrt_sources_resample: bool,
 }
 
 impl RasterInfo {
@@ -232,8 +238,13 @@ impl WindowReader {
             layout,
             nodata: band.no_data_value(),
             overviews: band.overview_count().map_or(0, |n| n.max(0) as usize),
-            data_type: format!("{:?}", band.band_type()),
+            data_type: band.band_type().name(),
+            vrt_sources_resample: false,
         };
+        let mut info = info;
+        if info.driver == "VRT" {
+            info.vrt_sources_resample = vrt_sources_resample(path);
+        }
         Ok(WindowReader { ds, info })
     }
 
@@ -279,12 +290,17 @@ impl WindowReader {
                 ),
             ));
         }
-        // Reduced: area averages. At full resolution a plain raster is
+        // Reduced: area averages (a VRT whose sources carry their own
+        // resampling passes the request down to them, where nearest lets
+        // each source's alg choose). At full resolution a plain raster is
         // copied as it is; bilinear only matters for the sources of a VRT
-        // that are coarser than it (a global raster under fine regional
-        // ones), which it interpolates instead of repeating.
+        // that are coarser than it and carry no alg of their own.
         let alg = if out_w < w || out_h < h {
-            ResampleAlg::Average
+            if self.info.vrt_sources_resample {
+                ResampleAlg::NearestNeighbour
+            } else {
+                ResampleAlg::Average
+            }
         } else {
             ResampleAlg::Bilinear
         };
@@ -325,6 +341,24 @@ impl WindowReader {
             ),
         }
     }
+}
+
+/// Whether every source of the VRT at `path` declares its resampling.
+fn vrt_sources_resample(path: &Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return false;
+    };
+    let mut n = 0;
+    for tag in ["<SimpleSource", "<ComplexSource", "<AveragedSource", "<KernelFilteredSource"] {
+        for (i, _) in text.match_indices(tag) {
+            n += 1;
+            let end = text[i..].find('>').map_or(text.len(), |e| i + e);
+            if !text[i..end].contains("resampling=") {
+                return false;
+            }
+        }
+    }
+    n > 0
 }
 
 /// The source files named in a VRT (`<SourceFilename>`), resolved against

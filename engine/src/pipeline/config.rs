@@ -28,6 +28,7 @@ pub struct ExperimentConfig {
     pub camera: CameraSection,
     pub orbit: OrbitSection,
     pub paths: PathsSection,
+    pub reference: ReferenceSection,
     pub orientation: OrientationSection,
     pub search: SearchConfig,
     pub blind: crate::orientation::blind::BlindConfig,
@@ -137,12 +138,60 @@ impl OrbitSection {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PathsSection {
-    /// Night-lights texture (default: the bundled Black Marble 4096×2048).
+    /// Night-lights reference of the renders (and, by default, of the VIIRS
+    /// refinement): a plain 2:1 plate carrée JPEG/PNG/EXR, or any raster
+    /// GDAL reads in EPSG:4326 — GeoTIFF, COG, or a VRT of fine regional
+    /// rasters over a coarse global one (`issgeo reference build`); read by
+    /// window at the resolution each frame needs (see [`ReferenceSection`]).
+    /// Default: the bundled Black Marble 4096×2048.
     pub texture: Option<PathBuf>,
     /// Folder with the DISK and LightGlue ONNX files (default: bundled).
     pub models: Option<PathBuf>,
     /// Optional DEM for terrain-aware ray casting.
     pub dem: Option<PathBuf>,
+}
+
+/// How the night-lights reference (`[paths] texture`) is read
+/// ([`crate::texture::Reference`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReferenceSection {
+    /// Widest level of the whole reference kept in memory, texels: the
+    /// first power-of-two reduction no wider than this. A reference no
+    /// wider is held whole and read once.
+    pub coarse_max_width: usize,
+    /// Most texels (4 bytes each, + a third for the mips) the windows read
+    /// for one frame may hold; beyond it the finest windows are read one
+    /// level coarser.
+    pub max_window_texels: usize,
+    /// Least fraction of a frame's visible ground the reference must cover
+    /// (the frame is rejected otherwise).
+    pub min_coverage: f64,
+}
+
+impl Default for ReferenceSection {
+    fn default() -> Self {
+        let o = crate::texture::ReferenceOptions::default();
+        ReferenceSection {
+            coarse_max_width: o.coarse_max_width,
+            max_window_texels: o.max_window_texels,
+            min_coverage: o.min_coverage,
+        }
+    }
+}
+
+impl ReferenceSection {
+    /// The reader's options (colour references within `limits`'s image
+    /// pixels).
+    pub fn options(&self, limits: &crate::Limits) -> crate::texture::ReferenceOptions {
+        crate::texture::ReferenceOptions {
+            coarse_max_width: self.coarse_max_width,
+            max_window_texels: self.max_window_texels,
+            min_coverage: self.min_coverage,
+            black_level: crate::texture::BlackLevel::Auto,
+            max_colour_pixels: limits.max_image_pixels,
+        }
+    }
 }
 
 /// How the pointing is found (`[orientation] method`).
@@ -505,6 +554,10 @@ impl ExperimentConfig {
                 format!("{} is outside (0, 90)", self.gcp.max_view_angle_deg),
             );
         }
+        self.reference
+            .options(&self.limits)
+            .validate()
+            .map_err(|e| Error::decode_at(path, "reference".to_string(), e.to_string()))?;
         if self.refine.max_rounds == 0 {
             return bad("refine.max_rounds", "must be ≥ 1".into());
         }

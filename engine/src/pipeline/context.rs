@@ -1,7 +1,13 @@
 //! Resources every stage needs, loaded once per run, and the geometry of a
 //! frame (photo time, intrinsics, ISS state) derived from its EXIF.
+//!
+//! The night-lights reference is opened once, on first use
+//! ([`Context::reference`]), and shared by every stage: each frame then
+//! reads only the windows it sees ([`Reference::texture_for_camera`]), so
+//! no stage decodes the whole texture again.
 
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use chrono::{DateTime, Utc};
 use glam::DVec3;
@@ -10,7 +16,7 @@ use super::layout::{Experiment, Frame};
 use crate::camera::{Intrinsics, PhotoInfo, intrinsics_for_photo, read_photo_info};
 use crate::earth::EarthModel;
 use crate::orbit::Ephemeris;
-use crate::texture::Texture;
+use crate::texture::Reference;
 use crate::{Error, Result};
 
 /// The repository's bundled `data/` folder (defaults for a checkout).
@@ -32,12 +38,17 @@ pub struct Context {
     pub earth: EarthModel,
     pub ephemeris: Ephemeris,
     pub max_gap: chrono::Duration,
+    /// The render reference (`[paths] texture`).
     pub texture_path: PathBuf,
+    /// The opened references by path (the render's, and the refinement's
+    /// when `[viirs] reference` names another file).
+    references: Mutex<Vec<Arc<Reference>>>,
 }
 
 impl Context {
-    /// Load the ephemeris and check the paths of an experiment. The texture
-    /// is loaded by the stages that render ([`Context::texture`]).
+    /// Load the ephemeris and check the paths of an experiment. The
+    /// reference is opened by the first stage that needs it
+    /// ([`Context::reference`]).
     pub fn new(exp: Experiment) -> Result<Context> {
         let cfg = &exp.config;
         let earth = cfg.orbit.earth_model()?;
@@ -73,11 +84,54 @@ impl Context {
             ephemeris,
             max_gap,
             texture_path,
+            references: Mutex::new(Vec::new()),
         })
     }
 
-    pub fn texture(&self) -> Result<Texture> {
-        Texture::load(&self.texture_path)
+    /// The render reference (`[paths] texture`, read as `[reference]`
+    /// says), opened on first use and shared by every stage.
+    ///
+    /// # Errors
+    /// The file is not a reference (see [`Reference::open_with`]).
+    pub fn reference(&self) -> Result<Arc<Reference>> {
+        self.reference_at(&self.texture_path)
+    }
+
+    /// The reference of the VIIRS refinement: `[viirs] reference`, or the
+    /// render's.
+    pub fn viirs_reference(&self) -> Result<Arc<Reference>> {
+        self.reference_at(&self.viirs_reference_path())
+    }
+
+    /// The file of [`Context::viirs_reference`].
+    pub fn viirs_reference_path(&self) -> PathBuf {
+        self.exp
+            .config
+            .viirs
+            .reference
+            .as_ref()
+            .map(|p| self.exp.resolve(p))
+            .unwrap_or_else(|| self.texture_path.clone())
+    }
+
+    /// The reference at `path`, opened once.
+    fn reference_at(&self, path: &Path) -> Result<Arc<Reference>> {
+        // A poisoned lock only means another thread panicked while opening:
+        // the list itself is still consistent.
+        let mut open = self
+            .references
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(r) = open.iter().find(|r| r.path() == path) {
+            return Ok(Arc::clone(r));
+        }
+        let cfg = &self.exp.config;
+        let r = Arc::new(Reference::open_with(
+            path,
+            &cfg.reference.options(&cfg.limits),
+        )?);
+        open.push(Arc::clone(&r));
+        Ok(r)
     }
 
     /// Identity of the texture for cache hashes: path and size.

@@ -284,6 +284,16 @@ pub fn loo_residuals(points: &Path) -> Result<Option<(f64, f64)>> {
     Ok(Some((rms, median)))
 }
 
+/// `cam` at `long_side` px on the long side (what [`render_ssim`] renders).
+pub fn ssim_camera(cam: &crate::camera::Camera, long_side: u32) -> crate::camera::Camera {
+    let k = cam.intrinsics;
+    let (w, h) = crate::orientation::search::search_size(k.width_px, k.height_px, long_side);
+    crate::camera::Camera {
+        intrinsics: k.resized(w, h),
+        ..*cam
+    }
+}
+
 /// SSIM between a photo and the render of `cam` (the photo's camera),
 /// both at `long_side` px on the long side, sRGB grey in [0, 1].
 pub fn render_ssim(
@@ -293,12 +303,8 @@ pub fn render_ssim(
     texture: &Texture,
     long_side: u32,
 ) -> Result<f64> {
-    let k = cam.intrinsics;
-    let (w, h) = crate::orientation::search::search_size(k.width_px, k.height_px, long_side);
-    let small = crate::camera::Camera {
-        intrinsics: k.resized(w, h),
-        ..*cam
-    };
+    let small = ssim_camera(cam, long_side);
+    let (w, h) = (small.intrinsics.width_px, small.intrinsics.height_px);
     let r = render(&small, earth, texture, None, &RenderOptions::default())?;
     let rendered = GrayF32::new(
         w as usize,
@@ -336,7 +342,7 @@ pub fn assess(ctx: &Context, frames: &[Frame], status: &mut StatusFile) -> Resul
         sum.not_assessed = frames.len();
         return Ok(sum);
     }
-    let mut texture: Option<Texture> = None;
+    let mut reference = None;
     for f in frames {
         if !due(status, f) {
             sum.not_assessed += 1;
@@ -375,12 +381,14 @@ pub fn assess(ctx: &Context, frames: &[Frame], status: &mut StatusFile) -> Resul
                 }
             }
             if let (Some(c), Some(photo), true) = (&cam, &f.photo, q.ssim_long_side > 0) {
-                if texture.is_none() {
-                    texture = Some(ctx.texture()?);
+                if reference.is_none() {
+                    reference = Some(ctx.reference()?);
                 }
-                if let Some(t) = &texture {
+                if let Some(r) = &reference {
+                    let cam = c.camera();
+                    let t = r.texture_for_camera(&ssim_camera(&cam, q.ssim_long_side), &ctx.earth)?;
                     let img = load_photo(photo)?;
-                    let v = render_ssim(&img, &c.camera(), &ctx.earth, t, q.ssim_long_side)?;
+                    let v = render_ssim(&img, &cam, &ctx.earth, &t, q.ssim_long_side)?;
                     s.metrics.insert("qc_ssim".into(), v);
                 }
             }

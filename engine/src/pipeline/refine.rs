@@ -257,13 +257,7 @@ pub fn geo2_dir(exp: &Experiment) -> PathBuf {
 
 /// The reference raster of an experiment: `[viirs] reference` or the texture.
 pub fn reference_path(ctx: &Context) -> PathBuf {
-    ctx.exp
-        .config
-        .viirs
-        .reference
-        .as_ref()
-        .map(|p| ctx.exp.resolve(p))
-        .unwrap_or_else(|| ctx.texture_path.clone())
+    ctx.viirs_reference_path()
 }
 
 /// [`reference_path`], or an error naming it when it is not a file (every
@@ -363,7 +357,7 @@ fn refine_frame(ctx: &Context, f: &Frame, photo_path: &Path, second: bool) -> Re
     let exp = &ctx.exp;
     let cfg = &exp.config;
     let id = f.id.to_string();
-    let reference = reference_path(ctx);
+    let reference = ctx.viirs_reference()?;
     let rect = exp.rect_tif(&f.id);
     let (rgba, grid) = read_rect_tif(&rect)?;
     let (grey, alpha) = crate::refine::grey_of_rgba(&rgba);
@@ -416,7 +410,7 @@ fn refine_frame(ctx: &Context, f: &Frame, photo_path: &Path, second: bool) -> Re
         convention: CONVENTION.into(),
         farneback: cfg.flow.farneback.clone(),
         valid_fraction: inputs.valid_fraction,
-        reference: reference.clone(),
+        reference: reference.path().to_path_buf(),
         reference_assumed_global: subset.assumed_global,
     };
     let text = serde_json::to_string_pretty(&sidecar)
@@ -516,6 +510,9 @@ pub fn refine(
     cfg.flow.validate()?;
     cfg.viirs.validate()?;
     let reference = existing_reference(ctx)?;
+    // Opened once here: a reference that cannot be read fails the stage
+    // with its name, not every frame alike.
+    ctx.viirs_reference()?;
     for d in [exp.root.join("viirs"), exp.root.join("flow"), geo2_dir(exp)] {
         std::fs::create_dir_all(&d).map_err(|e| Error::io(&d, e))?;
     }

@@ -182,7 +182,7 @@ pub fn simulate(
     let orient_path = exp.orientation_json();
     let o = Orientation::load(&orient_path)?;
     let clock = ClockOffset::load_or_zero(&exp.clock_json())?;
-    let texture = ctx.texture()?;
+    let reference = ctx.reference()?;
     for f in todo {
         let out = exp.sim_png(&f.id);
         let frame_orient = exp.frame_pointing_json(&f.id);
@@ -212,6 +212,7 @@ pub fn simulate(
                 Some(p) => p.camera(ctx, &g),
                 None => frame_camera(ctx, &g, &o),
             };
+            let texture = reference.texture_for_camera(&cam, &ctx.earth)?;
             let r = render(&cam, &ctx.earth, &texture, None, &RenderOptions::default())?;
             if let Some(dir) = out.parent() {
                 std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
@@ -412,7 +413,7 @@ pub fn orient(ctx: &Context, frames: &[Frame], force: bool) -> Result<(Orientati
         evaluations: 0,
         method: "fixed".into(),
     };
-    let texture = ctx.texture()?;
+    let texture = orientation_texture(ctx, &g)?;
     let scene = crate::orientation::search::Scene {
         intrinsics: g.intrinsics,
         earth: ctx.earth,
@@ -483,6 +484,21 @@ pub fn orient(ctx: &Context, frames: &[Frame], force: bool) -> Result<(Orientati
     }
     o.save(&path)?;
     Ok((o, false))
+}
+
+/// The texture the orientation renders from: the reference over the whole
+/// Earth disc visible from the frame's ISS position, at the footprint of a
+/// nadir pixel of the finest orientation render (`[refine]
+/// render_long_side`), within `[reference] max_window_texels`.
+fn orientation_texture(ctx: &Context, g: &FrameGeometry) -> Result<crate::texture::Texture> {
+    let reference = ctx.reference()?;
+    let k = &g.intrinsics;
+    let height_m = ctx.earth.to_geodetic(g.position_ecef_m).height_m.max(1.0);
+    let long_px = f64::from(ctx.exp.config.refine.render_long_side.max(1));
+    let long_sensor_m = k.sensor_width_m.max(k.sensor_height_m);
+    let footprint_rad = height_m * long_sensor_m / k.focal_m / long_px / 6_371_000.0;
+    let disc = crate::texture::visible_disc_bounds(&ctx.earth, g.position_ecef_m, 0.0);
+    reference.texture_for_region(disc, footprint_rad)
 }
 
 /// A frame's fitted camera (`gcps/<id>_camera.json`): what the match stage
@@ -588,7 +604,7 @@ pub fn georef(
     let opts = super::refine::georef_options(&exp.config);
     let dir = exp.geo_dir();
     create_dir(&dir)?;
-    let texture = ctx.texture()?;
+    let reference = ctx.reference()?;
     for (index, f) in frames.iter().enumerate() {
         let Some(photo_path) = f.photo.as_ref() else {
             continue;
@@ -632,6 +648,8 @@ pub fn georef(
             let id = f.id.to_string();
             crate::georef::write_outputs(&dir, &id, photo_path, &g, &gcps)?;
             // Quality: NCC of log-luminance against the night-lights reference.
+            let (bounds, texel) = crate::texture::grid_region(&g.grid);
+            let texture = reference.texture_for_region(bounds, texel)?;
             let reference = crate::eval::reference_on_grid(&texture, &g.grid);
             let ncc = crate::eval::reference_ncc(&g.rgba, &reference)
                 .map(|r| r.ncc)

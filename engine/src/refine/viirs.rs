@@ -2,15 +2,18 @@
 //! raster under the frame's rectified grid, resampled to it and normalised
 //! to 8 bits (`viirs/<id>_viirs.tif`).
 //!
-//! **Input.** Any raster GDAL reads ([`crate::io::read_lonlat_window`]): a
-//! north-up raster in a geographic CRS (a VIIRS DNB GeoTIFF in EPSG:4326),
-//! or a 2:1 image without geotransform, which is taken as a global plate
-//! carrée grid from (−180°, 90°) to (180°, −90°) (the Black Marble JPEGs;
+//! **Input.** A [`Reference`] — the same object, read the same way, as the
+//! renders use ([`crate::texture`]): any north-up raster GDAL reads in a
+//! geographic CRS (a VIIRS DNB GeoTIFF, a COG, a VRT of regional rasters
+//! over a global one), or a 2:1 image without geotransform, taken as a
+//! global plate carrée grid (the Black Marble JPEGs;
 //! [`ReferenceSubset::assumed_global`] says so). One band is linear
-//! radiance taken as it is (nodata and non-finite values are no data,
-//! negative values 0); three or four bands are an 8-bit sRGB colour product,
-//! decoded to linear luminance (BT.709); a fourth band is alpha (0 = no
-//! data). Grids that cross the antimeridian are not supported.
+//! radiance (nodata and non-finite values are no data, negative values 0);
+//! three or four bands are an 8-bit sRGB colour product, decoded to linear
+//! luminance (BT.709); a fourth band is alpha (0 = no data). The window
+//! under the grid is read at the finest overview level no finer than the
+//! grid's pixel, with the reference's black level subtracted (as in the
+//! renders). Grids that cross the antimeridian are not supported.
 //!
 //! **Resampling.** Separable, per axis: where an output pixel is wider
 //! than a source pixel, the area average of the source pixels it overlaps
@@ -30,6 +33,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::texture::Reference;
 use crate::warp::GeoGrid;
 use crate::{Error, Result};
 
@@ -101,45 +105,6 @@ impl ReferenceSubset {
     /// Whether pixel `k` is covered.
     pub fn covered(&self, k: usize) -> bool {
         self.linear.get(k).is_some_and(|v| v.is_finite())
-    }
-}
-
-/// Linear luminance of the window's pixels (see the module docs), NaN for
-/// no data.
-fn window_luminance(w: &crate::io::LonLatWindow) -> Vec<f32> {
-    let n = w.width * w.height;
-    let nodata = w.nodata;
-    match w.bands.len() {
-        1 | 2 => w.bands[0]
-            .iter()
-            .enumerate()
-            .map(|(k, &v)| {
-                let alpha_off = w.bands.len() == 2 && w.bands[1][k] <= 0.0;
-                if !v.is_finite() || nodata.is_some_and(|nd| f64::from(v) == nd) || alpha_off {
-                    f32::NAN
-                } else {
-                    v.max(0.0)
-                }
-            })
-            .collect(),
-        _ => {
-            let lut = crate::texture::srgb::decode_lut(8);
-            let dec = |v: f32| lut[v.round().clamp(0.0, 255.0) as usize];
-            (0..n)
-                .map(|k| {
-                    if w.bands.len() >= 4 && w.bands[3][k] <= 0.0 {
-                        return f32::NAN;
-                    }
-                    let (r, g, b) = (w.bands[0][k], w.bands[1][k], w.bands[2][k]);
-                    // An RGB product marks no data by the nodata value in
-                    // every band.
-                    if nodata.is_some_and(|nd| [r, g, b].iter().all(|&c| f64::from(c) == nd)) {
-                        return f32::NAN;
-                    }
-                    crate::texture::srgb::luminance(dec(r), dec(g), dec(b))
-                })
-                .collect()
-        }
     }
 }
 
@@ -280,33 +245,28 @@ pub fn normalise(linear: &[f32], n: &Normalisation) -> Result<(Vec<u8>, (f64, f6
     Ok((bytes, (lo, hi)))
 }
 
-/// The subset of the raster at `path` on `grid`: read the window under the
-/// grid, resample, normalise.
+/// The subset of `reference` on `grid`: its window under the grid read at
+/// the finest level no finer than the grid's pixel (through the same
+/// windows-and-overviews machinery as the renders,
+/// [`Reference::linear_window`]), resampled, normalised.
 ///
 /// # Errors
-/// The raster cannot be read or is not geographic; it does not overlap the
-/// grid; it covers less than `min_covered` of the pixels where `needed` is
-/// true (e.g. the photo's footprint; `None` = every pixel); the subset is
-/// flat. Each message names the file.
+/// The reference does not overlap the grid; it covers less than
+/// `min_covered` of the pixels where `needed` is true (e.g. the photo's
+/// footprint; `None` = every pixel); the subset is flat; GDAL errors. Each
+/// message names the file.
 pub fn reference_subset(
-    path: &Path,
+    reference: &Reference,
     grid: &GeoGrid,
     needed: Option<&[bool]>,
     min_covered: f64,
     norm: &Normalisation,
 ) -> Result<ReferenceSubset> {
     grid.validate()?;
-    let (lon_a, lat_a) = grid.pixel_to_lonlat(0.0, 0.0);
-    let (lon_b, lat_b) = grid.pixel_to_lonlat(grid.width as f64, grid.height as f64);
-    let win = crate::io::read_lonlat_window(
-        path,
-        lon_a.min(lon_b),
-        lon_a.max(lon_b),
-        lat_a.min(lat_b),
-        lat_a.max(lat_b),
-    )?;
-    let lum = window_luminance(&win);
-    let linear = resample_to_grid(&lum, win.width, win.height, win.geotransform, grid);
+    let path = reference.path();
+    let (bounds, texel) = crate::texture::grid_region(grid);
+    let win = reference.linear_window(bounds, texel)?;
+    let linear = resample_to_grid(&win.values, win.width, win.height, win.geotransform, grid);
     let n = linear.len();
     let (mut need, mut have) = (0usize, 0usize);
     for (k, v) in linear.iter().enumerate() {
@@ -338,7 +298,7 @@ pub fn reference_subset(
         covered_fraction: covered as f64 / n.max(1) as f64,
         linear,
         byte,
-        assumed_global: win.assumed_global,
+        assumed_global: reference.assumed_global(),
         log_range,
     })
 }
@@ -492,7 +452,8 @@ mod tests {
             width: 60,
             height: 40,
         };
-        let s = reference_subset(&p, &grid, None, 0.9, &Normalisation::default()).unwrap();
+        let dnb = Reference::open(&p).unwrap();
+        let s = reference_subset(&dnb, &grid, None, 0.9, &Normalisation::default()).unwrap();
         assert!(!s.assumed_global);
         assert!((s.covered_fraction - 1.0).abs() < 1e-12);
         let out = dir.path().join("viirs/x_viirs.tif");
@@ -508,17 +469,17 @@ mod tests {
             lon0_deg: 8.5,
             ..grid
         };
-        let e = reference_subset(&p, &half, None, 0.9, &Normalisation::default())
+        let e = reference_subset(&dnb, &half, None, 0.9, &Normalisation::default())
             .unwrap_err()
             .to_string();
         assert!(e.contains("dnb.tif") && e.contains("covers"), "{e}");
-        assert!(reference_subset(&p, &half, None, 0.4, &Normalisation::default()).is_ok());
+        assert!(reference_subset(&dnb, &half, None, 0.4, &Normalisation::default()).is_ok());
         // Entirely off it.
         let away = GeoGrid {
             lon0_deg: 40.0,
             ..grid
         };
-        let e = reference_subset(&p, &away, None, 0.5, &Normalisation::default())
+        let e = reference_subset(&dnb, &away, None, 0.5, &Normalisation::default())
             .unwrap_err()
             .to_string();
         assert!(e.contains("dnb.tif") && e.contains("does not cover"), "{e}");
@@ -532,7 +493,8 @@ mod tests {
             width: 300,
             height: 200,
         };
-        let s = reference_subset(&bm, &italy, None, 0.9, &Normalisation::default()).unwrap();
+        let rbm = Reference::open(&bm).unwrap();
+        let s = reference_subset(&rbm, &italy, None, 0.9, &Normalisation::default()).unwrap();
         assert!(s.assumed_global);
         // Milan (9.19 E, 45.46 N) is brighter than the Alps at (8.0 E, 46.3 N).
         let at = |lon: f64, lat: f64| {
@@ -563,7 +525,8 @@ mod tests {
             Some(4326),
         )
         .unwrap();
-        let e = reference_subset(&black, &grid, None, 0.5, &Normalisation::default())
+        let rb = Reference::open(&black).unwrap();
+        let e = reference_subset(&rb, &grid, None, 0.5, &Normalisation::default())
             .unwrap_err()
             .to_string();
         assert!(e.contains("black.tif") && e.contains("flat"), "{e}");

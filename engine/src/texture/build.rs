@@ -268,7 +268,7 @@ fn build_one(
 /// The bands of an input as a reference layout.
 fn input_layout(input: &BuildInput) -> Result<BandLayout> {
     let bits = match input.data_type.as_str() {
-        "UInt8" => Some(8),
+        "Byte" => Some(8),
         "UInt16" => Some(16),
         _ => None,
     };

@@ -296,31 +296,38 @@ pub(crate) fn luminance_of_bands(
             let lut = decode_lut(bits);
             let max = (lut.len() - 1) as f32;
             let n = bands[0].len();
-            let code = |b: usize, k: usize| -> Result<usize> {
-                let v = bands[b][k];
-                if !(0.0..=max).contains(&v) {
-                    return Err(Error::decode_at(
-                        path,
-                        format!("band {}, window pixel {k}", b + 1),
-                        format!("value {v} outside 0…{max}: a colour reference is {bits}-bit sRGB"),
-                    ));
-                }
-                Ok(v.round() as usize)
-            };
-            (0..n)
-                .into_par_iter()
-                .map(|k| -> Result<f32> {
-                    let a = if alpha { bands[3][k] / max } else { 1.0 };
-                    if !(a > 0.0) {
-                        return Ok(f32::NAN);
+            let mut out = vec![0f32; n];
+            const CHUNK: usize = 16_384;
+            out.par_chunks_mut(CHUNK)
+                .enumerate()
+                .try_for_each(|(c, o)| -> Result<()> {
+                    for (i, o) in o.iter_mut().enumerate() {
+                        let k = c * CHUNK + i;
+                        let a = if alpha { bands[3][k] / max } else { 1.0 };
+                        let (r, g, b) = (bands[0][k], bands[1][k], bands[2][k]);
+                        if !(a > 0.0) || (is_nodata(r) && is_nodata(g) && is_nodata(b)) {
+                            *o = f32::NAN;
+                            continue;
+                        }
+                        let mut idx = [0usize; 3];
+                        for (j, v) in [r, g, b].into_iter().enumerate() {
+                            if !(0.0..=max).contains(&v) {
+                                return Err(Error::decode_at(
+                                    path,
+                                    format!("band {}, window pixel {k}", j + 1),
+                                    format!(
+                                        "value {v} outside 0…{max}: a colour reference is \
+                                         {bits}-bit sRGB"
+                                    ),
+                                ));
+                            }
+                            idx[j] = (v + 0.5) as usize;
+                        }
+                        *o = luminance(lut[idx[0]], lut[idx[1]], lut[idx[2]]) * a.min(1.0);
                     }
-                    if (0..3).all(|b| is_nodata(bands[b][k])) {
-                        return Ok(f32::NAN);
-                    }
-                    let y = luminance(lut[code(0, k)?], lut[code(1, k)?], lut[code(2, k)?]);
-                    Ok(y * a.min(1.0))
-                })
-                .collect()
+                    Ok(())
+                })?;
+            Ok(out)
         }
     }
 }

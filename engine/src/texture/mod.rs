@@ -43,7 +43,7 @@ use std::sync::Arc;
 
 pub use grid::GridExtent;
 pub use reference::{
-    LinearWindow, Reference, ReferenceOptions, WindowReport, visible_disc_bounds,
+    LinearWindow, Reference, ReferenceOptions, WindowReport, grid_region, visible_disc_bounds,
 };
 use grid::Grid;
 #[cfg(test)]

@@ -978,6 +978,23 @@ fn bounds_of(
     lat_lon_bounds(samples, margin, pole_seen(camera, earth))
 }
 
+/// The lon/lat bounds (see [`LatLonBounds`]) of a north-up degree grid
+/// (a rectified frame's) and its pixel size north–south, radians: what
+/// [`Reference::texture_for_region`] and [`Reference::linear_window`] take.
+pub fn grid_region(grid: &crate::warp::GeoGrid) -> (LatLonBounds, f64) {
+    let (lon_a, lat_a) = grid.pixel_to_lonlat(0.0, 0.0);
+    let (lon_b, lat_b) = grid.pixel_to_lonlat(grid.width as f64, grid.height as f64);
+    (
+        (
+            lat_a.min(lat_b).to_radians(),
+            lat_a.max(lat_b).to_radians(),
+            lon_a.min(lon_b).to_radians(),
+            lon_a.max(lon_b).to_radians(),
+        ),
+        grid.dlat_deg.abs().min(grid.dlon_deg.abs()).to_radians(),
+    )
+}
+
 /// Bounds of the Earth's surface visible from `position_ecef_m` (the
 /// horizon circle: every point whose zenith the camera is above), as
 /// [`LatLonBounds`], widened by `margin_rad`; all longitudes when the disc

@@ -10,6 +10,7 @@ mod exp;
 mod info;
 mod match_cmd;
 mod orient;
+mod reference;
 mod refine;
 mod render;
 mod report;
@@ -50,6 +51,9 @@ enum Command {
     /// Blind pointing of one photo: ranked camera rotations from the photo,
     /// its EXIF and the ISS position alone (no search window).
     Solve(solve::SolveArgs),
+    /// Night-lights references: build one from downloaded products (a tiled
+    /// luminance COG with overviews, or a VRT of fine over coarse), or describe one.
+    Reference(reference::ReferenceArgs),
     /// Synthetic timelapse of an experiment: sim/<id>_sim.png and track.csv.
     Simulate(exp::ExpArgs),
     /// A synthetic timelapse with known truth, as an experiment folder.
@@ -91,6 +95,7 @@ fn main() -> std::process::ExitCode {
         Command::Render(a) => render::run(a),
         Command::Orient(a) => orient::run(a),
         Command::Solve(a) => solve::run(a),
+        Command::Reference(a) => reference::run(a),
         Command::Simulate(a) => exp::simulate(&a),
         Command::Config(a) => exp::config(&a),
         Command::Synth(a) => synth::run(a),

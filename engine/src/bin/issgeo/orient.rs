@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use issgeo::camera::{OrientationMode, exif, sensor};
 use issgeo::orientation::search::{self, AngleRange, Scene, SearchConfig};
-use issgeo::texture::Texture;
+use issgeo::texture::Reference;
 
 use crate::common::{OffsetArgs, OrbitArgs, bundled, parse_sensor_mm};
 
@@ -105,7 +105,16 @@ pub fn run(a: OrientArgs) -> Result<()> {
         .texture
         .clone()
         .unwrap_or_else(|| bundled("textures/BlackMarble_VIIRS_4096x2048.jpg"));
-    let texture = Texture::load(&tex_path)?;
+    // The whole disc the ISS sees, at the footprint of a nadir pixel of
+    // the search renders.
+    let reference = Reference::open(&tex_path)?;
+    let height_m = earth.to_geodetic(state.pos_ecef_m).height_m.max(1.0);
+    let footprint_rad = height_m * k.sensor_width_m.max(k.sensor_height_m)
+        / k.focal_m
+        / f64::from(a.long_side.max(1))
+        / 6_371_000.0;
+    let disc = issgeo::texture::visible_disc_bounds(&earth, state.pos_ecef_m, 0.0);
+    let texture = reference.texture_for_region(disc, footprint_rad)?;
     let mode: OrientationMode = a.mode.parse()?;
     let cfg = SearchConfig {
         mode,

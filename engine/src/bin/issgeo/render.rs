@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use issgeo::camera::{Camera, Intrinsics, OrientationMode, Pointing, exif, sensor};
 use issgeo::render::{RenderOptions, render};
-use issgeo::texture::Texture;
+use issgeo::texture::Reference;
 
 use crate::common::{
     OffsetArgs, OrbitArgs, bundled, finite_above, finite_in, parse_sensor_mm, parse_size,
@@ -67,7 +67,8 @@ pub struct RenderArgs {
         value_parser = finite_in(-1.0, 1.0),
     )]
     pub k1: f64,
-    /// Night-lights texture (equirectangular; JPEG/PNG/EXR/GeoTIFF). Default: the bundled one.
+    /// Night-lights reference: a 2:1 plate carrée JPEG/PNG/EXR, or any EPSG:4326 raster GDAL
+    /// reads (GeoTIFF, COG, VRT), read by window for this view. Default: the bundled one.
     #[arg(long)]
     pub texture: Option<PathBuf>,
     /// Optional DEM (any GDAL raster in EPSG:4326) for terrain displacement.
@@ -138,7 +139,8 @@ pub fn run(a: RenderArgs) -> Result<()> {
         .texture
         .clone()
         .unwrap_or_else(|| bundled("textures/BlackMarble_VIIRS_4096x2048.jpg"));
-    let texture = Texture::load(&tex_path)?;
+    let reference = Reference::open(&tex_path)?;
+    let (texture, windows) = reference.texture_for_camera_with_report(&camera, &earth)?;
     let terrain = match &a.dem {
         Some(p) => {
             let dem = issgeo::io::dem::read_dem(p, None)?;
@@ -203,6 +205,13 @@ pub fn run(a: RenderArgs) -> Result<()> {
         r.width,
         r.height,
         elapsed.as_secs_f64() * 1e3
+    );
+    println!(
+        "reference       {} ({} window(s) read: {:?}, coverage {:.1} %)",
+        tex_path.display(),
+        windows.windows.len(),
+        windows.windows,
+        100.0 * windows.coverage
     );
     println!("wrote           {}", png.display());
     println!("wrote           {}", tif.display());
