@@ -40,6 +40,8 @@ pub struct BuildInput {
     pub file: PathBuf,
     /// The HDF5 layer read, if the file has layers.
     pub layer: Option<String>,
+    /// GDAL's driver ("GTiff", "JPEG", "PNG", "HDF5", …).
+    pub driver: String,
     pub width: usize,
     pub height: usize,
     pub band_count: usize,
@@ -96,7 +98,10 @@ impl BuildInput {
         if let Some(l) = layer {
             return Err(Error::param(
                 "--layer",
-                format!("{}: '{l}' given, but the file is not HDF5 (it has no layers)", path.display()),
+                format!(
+                    "{}: '{l}' given, but the file is not HDF5 (it has no layers)",
+                    path.display()
+                ),
             ));
         }
         let ds = open_dataset(path)?;
@@ -173,17 +178,27 @@ impl BuildInput {
         let find = |suffix: &str| -> Option<f64> {
             metadata
                 .iter()
-                .find(|(k, _)| k.to_ascii_lowercase().ends_with(&suffix.to_ascii_lowercase()))
+                .find(|(k, _)| {
+                    k.to_ascii_lowercase()
+                        .ends_with(&suffix.to_ascii_lowercase())
+                })
                 .and_then(|(_, v)| v.split_whitespace().next()?.parse::<f64>().ok())
         };
         let nodata = band.no_data_value().or_else(|| find("_FillValue"));
-        let scale = band.scale().filter(|s| *s != 1.0).or_else(|| find("scale_factor"));
-        let offset = band.offset().filter(|o| *o != 0.0).or_else(|| find("add_offset"));
+        let scale = band
+            .scale()
+            .filter(|s| *s != 1.0)
+            .or_else(|| find("scale_factor"));
+        let offset = band
+            .offset()
+            .filter(|o| *o != 0.0)
+            .or_else(|| find("add_offset"));
         let geotransform = ds
             .geo_transform()
             .ok()
             .filter(|gt| *gt != [0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
         Ok(BuildInput {
+            driver: ds.driver().short_name(),
             data_type: band.band_type().name(),
             crs_wkt: ds.projection(),
             file: file.to_path_buf(),
@@ -294,15 +309,64 @@ impl LuminanceTiff {
 }
 
 /// Copy `src` (a luminance GeoTIFF) to a Cloud-Optimised GeoTIFF at `out`,
-/// atomically: 512-px tiles, DEFLATE with the floating-point predictor,
-/// overviews by area averaging down to < 512 px.
-pub fn write_luminance_cog(src: &Path, out: &Path) -> Result<()> {
+/// atomically: 512-px tiles, overviews by area averaging down to < 512 px;
+/// DEFLATE with the floating-point predictor, or LERC (+ DEFLATE) with
+/// `max_error` per texel when given.
+pub fn write_luminance_cog(src: &Path, out: &Path, max_error: Option<f64>) -> Result<()> {
     let ds = open_dataset(src)?;
     let driver = DriverManager::get_driver_by_name("COG").map_err(|e| gdal_err(out, e))?;
     let mut o = RasterCreationOptions::new();
+    let z = max_error.map(|z| format!("{z}"));
+    let compression: Vec<(&str, &str)> = match &z {
+        Some(z) => vec![("COMPRESS", "LERC_DEFLATE"), ("MAX_Z_ERROR", z.as_str())],
+        None => vec![("COMPRESS", "DEFLATE"), ("PREDICTOR", "YES")],
+    };
+    for (k, v) in compression.into_iter().chain([
+        ("BLOCKSIZE", "512"),
+        ("RESAMPLING", "AVERAGE"),
+        ("OVERVIEWS", "IGNORE_EXISTING"),
+        ("BIGTIFF", "IF_SAFER"),
+        ("NUM_THREADS", "ALL_CPUS"),
+    ]) {
+        o.set_name_value(k, v)
+            .map_err(|e| Error::param("COG option", e.to_string()))?;
+    }
+    crate::io::write_atomic(out, |tmp| {
+        let copy = ds
+            .create_copy(&driver, tmp, &o)
+            .map_err(|e| gdal_err(out, e))?;
+        copy.close().map_err(|e| gdal_err(out, e))
+    })
+}
+
+/// Copy the colour raster `input` (3 bands of 8-bit sRGB, placed by `gt`
+/// in EPSG:4326) to a Cloud-Optimised GeoTIFF at `out`, atomically, with
+/// JPEG tiles of `quality` (YCbCr), 512 px, and overviews by area
+/// averaging of the sRGB codes: a compact reference to bundle or share.
+/// Streams through a VRT: the input is never held whole.
+pub fn write_srgb_jpeg_cog(
+    input: &BuildInput,
+    gt: GeoTransform,
+    out: &Path,
+    quality: u8,
+) -> Result<()> {
+    let file = &input.file;
+    let vrt_driver = DriverManager::get_driver_by_name("VRT").map_err(|e| gdal_err(out, e))?;
+    let mut vrt = input
+        .ds
+        .create_copy(&vrt_driver, "", &RasterCreationOptions::new())
+        .map_err(|e| gdal_err(file, e))?;
+    vrt.set_geo_transform(&gt).map_err(|e| gdal_err(file, e))?;
+    let wkt = SpatialRef::from_epsg(4326)
+        .and_then(|s| s.to_wkt())
+        .map_err(|e| gdal_err(out, e))?;
+    vrt.set_projection(&wkt).map_err(|e| gdal_err(file, e))?;
+    let driver = DriverManager::get_driver_by_name("COG").map_err(|e| gdal_err(out, e))?;
+    let mut o = RasterCreationOptions::new();
+    let q = quality.to_string();
     for (k, v) in [
-        ("COMPRESS", "DEFLATE"),
-        ("PREDICTOR", "YES"),
+        ("COMPRESS", "JPEG"),
+        ("QUALITY", q.as_str()),
         ("BLOCKSIZE", "512"),
         ("RESAMPLING", "AVERAGE"),
         ("OVERVIEWS", "IGNORE_EXISTING"),
@@ -313,7 +377,7 @@ pub fn write_luminance_cog(src: &Path, out: &Path) -> Result<()> {
             .map_err(|e| Error::param("COG option", e.to_string()))?;
     }
     crate::io::write_atomic(out, |tmp| {
-        let copy = ds
+        let copy = vrt
             .create_copy(&driver, tmp, &o)
             .map_err(|e| gdal_err(out, e))?;
         copy.close().map_err(|e| gdal_err(out, e))
@@ -399,7 +463,10 @@ pub fn crs_needs_reprojection(wkt: &str, file: &Path) -> Result<Option<String>> 
         return Ok(None);
     }
     let srs = SpatialRef::from_wkt(wkt).map_err(|e| {
-        Error::decode(file, format!("unknown CRS ({e}); give the raster in EPSG:4326"))
+        Error::decode(
+            file,
+            format!("unknown CRS ({e}); give the raster in EPSG:4326"),
+        )
     })?;
     let name = srs.name().unwrap_or_default();
     if srs.is_projected() {
@@ -408,7 +475,9 @@ pub fn crs_needs_reprojection(wkt: &str, file: &Path) -> Result<Option<String>> 
     if !srs.is_geographic() {
         return Err(Error::decode(
             file,
-            format!("the CRS \"{name}\" is neither geographic nor projected: GDAL cannot warp it to EPSG:4326"),
+            format!(
+                "the CRS \"{name}\" is neither geographic nor projected: GDAL cannot warp it to EPSG:4326"
+            ),
         ));
     }
     if let Ok(a) = srs.semi_major() {
@@ -434,7 +503,10 @@ pub fn crs_needs_reprojection(wkt: &str, file: &Path) -> Result<Option<String>> 
 /// relative to the VRT when they lie under its folder.
 pub fn write_reference_vrt(out: &Path, sources: &[PathBuf]) -> Result<()> {
     if sources.is_empty() {
-        return Err(Error::no_data(format!("{}: no raster to put in the VRT", out.display())));
+        return Err(Error::no_data(format!(
+            "{}: no raster to put in the VRT",
+            out.display()
+        )));
     }
     struct Src {
         path: PathBuf,
@@ -467,7 +539,10 @@ pub fn write_reference_vrt(out: &Path, sources: &[PathBuf]) -> Result<()> {
         .iter()
         .map(|s| s.gt[0] + s.w as f64 * s.gt[1])
         .fold(f64::NEG_INFINITY, f64::max);
-    let y1 = srcs.iter().map(|s| s.gt[3]).fold(f64::NEG_INFINITY, f64::max);
+    let y1 = srcs
+        .iter()
+        .map(|s| s.gt[3])
+        .fold(f64::NEG_INFINITY, f64::max);
     let y0 = srcs
         .iter()
         .map(|s| s.gt[3] + s.h as f64 * s.gt[5])
@@ -515,4 +590,45 @@ pub fn write_reference_vrt(out: &Path, sources: &[PathBuf]) -> Result<()> {
     crate::io::write_bytes_atomic(out, xml.as_bytes())?;
     // GDAL must read what was written.
     open_dataset(out).map(|_| ())
+}
+
+/// Test fixtures: an HDF5 file (netCDF-4, which is HDF5 underneath, as
+/// GDAL writes it) with one 2-D UInt16 variable `var`, its fill value and
+/// scale factor, and global attributes `globals`.
+#[cfg(test)]
+pub(crate) fn write_hdf5_fixture(
+    path: &Path,
+    w: usize,
+    h: usize,
+    var: &str,
+    data: &[u16],
+    fill: u16,
+    scale: f64,
+    globals: &[(&str, &str)],
+) {
+    let mem = DriverManager::get_driver_by_name("MEM").unwrap();
+    let mut ds = mem.create_with_band_type::<u16, _>("", w, h, 1).unwrap();
+    for (k, v) in globals {
+        ds.set_metadata_item(&format!("NC_GLOBAL#{k}"), v, "")
+            .unwrap();
+    }
+    {
+        let mut band = ds.rasterband(1).unwrap();
+        let mut buf = Buffer::new((w, h), data.to_vec());
+        band.write((0, 0), (w, h), &mut buf).unwrap();
+        band.set_metadata_item("NETCDF_VARNAME", var, "").unwrap();
+        band.set_no_data_value(Some(f64::from(fill))).unwrap();
+        band.set_scale(scale).unwrap();
+    }
+    let nc = DriverManager::get_driver_by_name("netCDF").unwrap();
+    let mut o = RasterCreationOptions::new();
+    o.set_name_value("FORMAT", "NC4").unwrap();
+    // Row 0 north, as the Black Marble products store it (the netCDF
+    // writer's default is south first).
+    o.set_name_value("WRITE_BOTTOMUP", "NO").unwrap();
+    // Written as .nc (GDAL reopens what it wrote by its name), then named
+    // as the product is.
+    let tmp = path.with_extension("nc");
+    ds.create_copy(&nc, &tmp, &o).unwrap().close().unwrap();
+    std::fs::rename(&tmp, path).unwrap();
 }

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Result, bail};
-use issgeo::texture::build::{BuildSource, build_reference, parse_bounds};
+use issgeo::texture::build::{BuildOptions, BuildSource, build_reference, parse_bounds};
 use issgeo::texture::{Reference, ReferenceOptions};
 
 #[derive(clap::Args)]
@@ -43,6 +43,16 @@ pub struct BuildArgs {
     /// AllAngle_Composite_Snow_Free).
     #[arg(long)]
     pub layer: Option<String>,
+    /// Lossy LERC compression: largest error per texel, in the output's
+    /// linear luminance units (1 = white for colour inputs; radiance for
+    /// HDF5). Default: lossless.
+    #[arg(long)]
+    pub max_error: Option<f64>,
+    /// Keep the colour as 8-bit sRGB JPEG tiles of this quality (1–100),
+    /// e.g. 80: a small reference to bundle or share. One colour input to
+    /// a .tif.
+    #[arg(long, conflicts_with = "max_error")]
+    pub jpeg_quality: Option<u8>,
 }
 
 #[derive(clap::Args)]
@@ -91,7 +101,12 @@ fn build(a: BuildArgs) -> Result<()> {
     }
     let mut last = String::new();
     let t = std::time::Instant::now();
-    let r = build_reference(&sources, &a.out, a.layer.as_deref(), &mut |frac, msg| {
+    let opts = BuildOptions {
+        layer: a.layer.clone(),
+        max_error: a.max_error,
+        jpeg_quality: a.jpeg_quality,
+    };
+    let r = build_reference(&sources, &a.out, &opts, &mut |frac, msg| {
         bar.set_position((1000.0 * frac).round() as u64);
         bar.set_message(msg.to_string());
         // Without a terminal: one line per step (not per strip).

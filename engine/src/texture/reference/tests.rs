@@ -49,7 +49,7 @@ fn cog(dir: &Path, name: &str, w: usize, h: usize, data: &[f32], gt: [f64; 6]) -
     crate::io::write_geotiff_f32(&tif, w, h, &[data], &["luminance"], Some(gt), Some(4326))
         .unwrap();
     let out = dir.join(format!("{name}.tif"));
-    crate::io::refbuild::write_luminance_cog(&tif, &out).unwrap();
+    crate::io::refbuild::write_luminance_cog(&tif, &out, None).unwrap();
     out
 }
 
