@@ -53,21 +53,31 @@ fn demo_runs_the_whole_pipeline_on_the_bundled_sample_and_reruns_for_free() {
     assert_eq!(f["state"], "ok", "{status}");
     let ncc = f["metrics"]["ncc_viirs"].as_f64().unwrap();
     let (rgba, grid) = issgeo_suite::read_rgba_geotiff(&real.join("geo/ISS029-E-28787_rect.tif"));
-    let tex = issgeo::texture::Texture::load(&issgeo_suite::data(
-        "textures/BlackMarble_VIIRS_4096x2048.jpg",
+    // The default reference, read as the georeferencing stage reads it: the
+    // grid's own window for the status value, a wider one for the shifts.
+    let reference = issgeo::texture::Reference::open(&issgeo_suite::data(
+        issgeo::pipeline::context::DEFAULT_REFERENCE,
     ))
     .unwrap();
+    let (bounds, texel) = issgeo::texture::grid_region(&grid);
+    let ncc_on = |tex: &issgeo::texture::Texture, g: &issgeo::warp::GeoGrid| {
+        issgeo::eval::reference_ncc(&rgba, &issgeo::eval::reference_on_grid(tex, g))
+            .unwrap()
+            .ncc
+    };
+    let n0 = ncc_on(&reference.texture_for_region(bounds, texel).unwrap(), &grid);
+    let m = 0.7f64.to_radians();
+    let wide = reference
+        .texture_for_region((bounds.0 - m, bounds.1 + m, bounds.2 - m, bounds.3 + m), texel)
+        .unwrap();
     let at = |dlon: f64, dlat: f64| {
         let g = issgeo::warp::GeoGrid {
             lon0_deg: grid.lon0_deg + dlon,
             lat0_deg: grid.lat0_deg + dlat,
             ..grid
         };
-        issgeo::eval::reference_ncc(&rgba, &issgeo::eval::reference_on_grid(&tex, &g))
-            .unwrap()
-            .ncc
+        ncc_on(&wide, &g)
     };
-    let n0 = at(0.0, 0.0);
     assert!((n0 - ncc).abs() < 1e-6, "{n0} vs status {ncc}");
     // The log-luminance NCC is clearly positive, and over reference shifts
     // of up to ±0.6° (≈ 50–65 km) it peaks within one step (0.2°) of none.

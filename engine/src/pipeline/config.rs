@@ -143,7 +143,8 @@ pub struct PathsSection {
     /// GDAL reads in EPSG:4326 — GeoTIFF, COG, or a VRT of fine regional
     /// rasters over a coarse global one (`issgeo reference build`); read by
     /// window at the resolution each frame needs (see [`ReferenceSection`]).
-    /// Default: the bundled Black Marble 4096×2048.
+    /// Default: the bundled Black Marble 16384×8192 COG
+    /// ([`super::context::DEFAULT_REFERENCE`]).
     pub texture: Option<PathBuf>,
     /// Folder with the DISK and LightGlue ONNX files (default: bundled).
     pub models: Option<PathBuf>,

@@ -19,6 +19,11 @@ use crate::orbit::Ephemeris;
 use crate::texture::Reference;
 use crate::{Error, Result};
 
+/// The default night-lights reference, under the bundled `data/`: NASA
+/// Black Marble (VIIRS) 16384×8192 as a JPEG-in-TIFF COG with overviews
+/// (≈ 2.4 km texels), read by window (`data/textures/README.md`).
+pub const DEFAULT_REFERENCE: &str = "textures/BlackMarble_VIIRS_16384x8192.tif";
+
 /// The repository's bundled `data/` folder (defaults for a checkout).
 pub fn bundled_data(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -71,7 +76,7 @@ impl Context {
             .texture
             .as_ref()
             .map(|p| exp.resolve(p))
-            .unwrap_or_else(|| bundled_data("textures/BlackMarble_VIIRS_4096x2048.jpg"));
+            .unwrap_or_else(|| bundled_data(DEFAULT_REFERENCE));
         if !texture_path.is_file() {
             return Err(Error::io(
                 &texture_path,

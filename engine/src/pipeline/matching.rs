@@ -71,7 +71,6 @@ fn match_one(
     ctx: &Context,
     m: &crate::matcher::Matcher,
     f: &Frame,
-    texel_rad: f64,
 ) -> Result<(FrameGeometry, Camera, MatchSet, Vec<Observation>, f64)> {
     let exp = &ctx.exp;
     let sim = exp.sim_png(&f.id);
@@ -112,7 +111,9 @@ fn match_one(
         ));
     }
     // The scale at which this render holds detail (issue 14's rule: a
-    // reference texel spans a few detector pixels).
+    // reference texel spans a few detector pixels), with the texel of the
+    // finest level the render read.
+    let texel_rad = ctx.reference()?.render_texel_rad(&render_cam, &ctx.earth)?;
     let long_side = crate::orientation::refine::matching_long_side(
         &render_cam,
         &ctx.earth,
@@ -303,13 +304,12 @@ pub fn match_frames_with(
     let gcps_dir = exp.root.join("gcps");
     std::fs::create_dir_all(&gcps_dir).map_err(|e| Error::io(&gcps_dir, e))?;
     let m = matcher(ctx)?;
-    let texel_rad = ctx.texture()?.texel_rad();
 
     // Pass 1: matches and ground observations per frame.
     let mut work: Vec<Matched> = Vec::new();
     for &i in &todo {
         let f = &frames[i];
-        match match_one(ctx, &m, f, texel_rad) {
+        match match_one(ctx, &m, f) {
             Ok((g, render_cam, set, obs, clock_s)) => work.push(Matched {
                 frame: i,
                 clock_s,

@@ -278,7 +278,7 @@ fn orient_blind(
     progress: &mut impl FnMut(&Frame, &FrameStatus) -> bool,
 ) -> Result<()> {
     let exp = &ctx.exp;
-    let texture = ctx.texture()?;
+    let reference = ctx.reference()?;
     let mut matcher: Option<crate::matcher::Matcher> = None;
     let mut prev: Option<(FramePointing, std::path::PathBuf)> = None;
     let mut first_done: Option<FramePointing> = None;
@@ -301,7 +301,7 @@ fn orient_blind(
                 continue;
             }
         }
-        let result = orient_one(ctx, f, &texture, &mut matcher, prev.as_ref().map(|p| &p.0));
+        let result = orient_one(ctx, f, &reference, &mut matcher, prev.as_ref().map(|p| &p.0));
         let s = match result {
             Ok(o) => {
                 o.record.save(&out)?;
@@ -377,14 +377,18 @@ const TRACK_NCC_RATIO: f64 = 0.6;
 /// ... and moved by less than this from the prediction, radians.
 const TRACK_MAX_MOVE_RAD: f64 = 0.035;
 
+/// The blind search and the NCC checks sample the reference's coarse level
+/// over the whole visible disc; each verification render reads the windows
+/// its own camera needs, at the finest level they need.
 fn orient_one(
     ctx: &Context,
     f: &Frame,
-    texture: &crate::texture::Texture,
+    reference: &crate::texture::Reference,
     matcher: &mut Option<crate::matcher::Matcher>,
     prev: Option<&FramePointing>,
 ) -> Result<Oriented> {
     let cfg = &ctx.exp.config;
+    let texture = reference.coarse_global();
     let g = ctx.geometry(f, 0.0)?;
     let photo = load_photo_with(&g.photo, &cfg.limits)?;
     let mode = cfg.search.mode;
@@ -444,12 +448,23 @@ fn orient_one(
     let m = matcher
         .as_ref()
         .ok_or_else(|| Error::no_data("no matcher"))?;
-    let scene = Scene {
-        intrinsics: view.intrinsics,
-        earth: ctx.earth,
-        position_ecef_m: g.position_ecef_m,
-        velocity_ecef_m_s: g.velocity_ecef_m_s,
-        texture,
+    // The scene of a verification render from `model`: the windows that
+    // camera sees (the refinement's small moves stay within their margins;
+    // beyond them the coarse level serves).
+    let scene_texture = |model: &CameraModel| -> Result<crate::texture::Texture> {
+        let cam = model.camera(&view.intrinsics, &ctx.earth, g.position_ecef_m, g.velocity_ecef_m_s);
+        reference.texture_for_camera(&cam, &ctx.earth)
+    };
+    let refine_from = |start: &CameraModel, opts: &RefineOptions| {
+        let texture = scene_texture(start)?;
+        let scene = Scene {
+            intrinsics: view.intrinsics,
+            earth: ctx.earth,
+            position_ecef_m: g.position_ecef_m,
+            velocity_ecef_m_s: g.velocity_ecef_m_s,
+            texture: &texture,
+        };
+        refine_pointing(&scene, &photo, start, m, opts)
     };
     // Screening: one round at no more than 640 px (a wrong hypothesis
     // gives next to nothing at any size); the winner is refined at the
@@ -476,7 +491,7 @@ fn orient_one(
             focal_scale: 1.0,
             k1: view.intrinsics.k1,
         };
-        let (inliers, failure) = match refine_pointing(&scene, &photo, &start, m, &one_round) {
+        let (inliers, failure) = match refine_from(&start, &one_round) {
             Ok(r) => {
                 let n = r.fit.inlier_count;
                 if best.is_none_or(|(b, _, _)| n > b) {
@@ -531,7 +546,7 @@ fn orient_one(
                 ..model
             }
         };
-        if let Ok(r) = refine_pointing(&scene, &photo, &start, m, &cfg.refine) {
+        if let Ok(r) = refine_from(&start, &cfg.refine) {
             if r.fit.inlier_count >= n / 2 {
                 model = r.model;
                 rms = r.fit.rms_px;

@@ -718,6 +718,21 @@ mod gdal_tests {
             )
             .unwrap();
         assert!(w.values.iter().all(|v| *v < 0.01), "{}", w.values[0]);
+        // Its coarse level is its own overview (opening stays cheap), the
+        // same light where the picture is uniform.
+        let small = Reference::open_with(
+            &out,
+            &ReferenceOptions {
+                coarse_max_width: 300,
+                black_level: crate::texture::BlackLevel::None,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(small.coarse_level(), 2);
+        let (cw, _, coarse) = small.coarse_global().level(0).unwrap();
+        assert_eq!(cw, 300);
+        assert!((coarse[40 * 300 + 40] - lit).abs() < 0.02 * lit, "{} vs {lit}", coarse[40 * 300 + 40]);
         // Not for a grey picture, a VRT, or with a max error.
         let grey = dir.path().join("grey.png");
         image::GrayImage::from_fn(200, 100, |_, _| image::Luma([9]))

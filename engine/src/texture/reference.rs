@@ -30,8 +30,11 @@
 //! - Colour (8- or 16-bit sRGB) rasters are decoded to linear luminance
 //!   *before* averaging: their windows are read at level 0 and reduced
 //!   here (GDAL's overviews of sRGB codes would darken the lights), and they
-//!   may hold at most [`ReferenceOptions::max_colour_pixels`] pixels. A
-//!   luminance COG from `issgeo reference build` has no such limit.
+//!   may hold at most [`ReferenceOptions::max_colour_pixels`] pixels. Only
+//!   the coarse level of a colour COG with overviews (the bundled default,
+//!   `issgeo reference build --jpeg-quality`) is its own overview, so that
+//!   opening it stays cheap. A luminance COG from `issgeo reference build`
+//!   has no such limit.
 //!
 //! Samples outside the raster's data are 0 (no light); a frame that sees
 //! less than [`ReferenceOptions::min_coverage`] of its ground covered is an
@@ -227,7 +230,7 @@ impl Reference {
             k += 1;
         }
         let (cw, ch) = (info.width.div_ceil(1 << k), info.height.div_ceil(1 << k));
-        let mut values = read_level(&reader, k, 0, 0, info.width, info.height)?;
+        let mut values = read_coarse(&reader, k)?;
         let coverage: Vec<bool> = values.iter().map(|v| v.is_finite()).collect();
         if !coverage.iter().any(|&c| c) {
             return Err(Error::no_data(format!(
@@ -350,6 +353,40 @@ impl Reference {
         camera: &Camera,
         earth: &EarthModel,
     ) -> Result<(Texture, WindowReport)> {
+        let (plans, mut report) = self.plan_for_camera(camera, earth)?;
+        if plans.is_empty() && self.coarse_level == 0 {
+            return Ok((self.coarse.clone(), report));
+        }
+        let windows = self.read_plans(&plans)?;
+        report.windows = plans.iter().map(|p| (p.level, p.cols(), p.rows())).collect();
+        Ok((Texture::stacked(&windows, &self.coarse), report))
+    }
+
+    /// The level-0 texel (radians north–south) of the finest level a render
+    /// of `camera` reads — what [`Reference::texture_for_camera`] would
+    /// give as [`Texture::texel_rad`] — without reading a pixel: e.g. to
+    /// choose the scale at which that render is matched.
+    ///
+    /// # Errors
+    /// As [`Reference::texture_for_camera`] (coverage, no Earth in view).
+    pub fn render_texel_rad(&self, camera: &Camera, earth: &EarthModel) -> Result<f64> {
+        let (plans, _) = self.plan_for_camera(camera, earth)?;
+        Ok(plans
+            .iter()
+            .map(|p| p.level)
+            .min()
+            .map_or(self.coarse.texel_rad(), |l| {
+                self.extent.dlat_rad() * (1u64 << l) as f64
+            }))
+    }
+
+    /// The windows (finest level first) a render of `camera` reads, within
+    /// the budget; none when the coarse level is the raster itself.
+    fn plan_for_camera(
+        &self,
+        camera: &Camera,
+        earth: &EarthModel,
+    ) -> Result<(Vec<WindowPlan>, WindowReport)> {
         let (samples, spacing) = ground_samples(camera, earth)?;
         let coverage = self.coverage_of(samples.iter().map(|s| (s.lat, s.lon)));
         if coverage < self.opts.min_coverage {
@@ -376,7 +413,7 @@ impl Reference {
             ..Default::default()
         };
         if self.coarse_level == 0 {
-            return Ok((self.coarse.clone(), report));
+            return Ok((Vec::new(), report));
         }
         let pole = pole_seen(camera, earth);
         // The level each ray needs: the finer of the two the sampler blends
@@ -398,9 +435,7 @@ impl Reference {
             if texels <= self.opts.max_window_texels || floor >= self.coarse_level {
                 report.coarsened_by = floor
                     - needed.iter().copied().min().unwrap_or(self.coarse_level);
-                let windows = self.read_plans(&plans)?;
-                report.windows = plans.iter().map(|p| (p.level, p.cols(), p.rows())).collect();
-                return Ok((Texture::stacked(&windows, &self.coarse), report));
+                return Ok((plans, report));
             }
             floor += 1;
         }
@@ -825,6 +860,24 @@ fn read_level(
             }
             Ok(out)
         }
+    }
+}
+
+/// The whole raster reduced 2^`level` times (the coarse level, see
+/// [`read_level`]), except that a colour raster with an overview that
+/// small gives that overview as it is (GDAL's averages of sRGB codes, as a
+/// colour texture's own reductions are): opening a large colour COG then
+/// decodes its coarse overview, not every pixel.
+fn read_coarse(reader: &WindowReader, level: usize) -> Result<Vec<f32>> {
+    let info = reader.info();
+    let (w, h) = (info.width, info.height);
+    match info.layout {
+        BandLayout::Srgb { .. } if level > 0 && info.overviews >= level => {
+            let f = 1usize << level;
+            let bands = reader.read(0, 0, w, h, w.div_ceil(f), h.div_ceil(f))?;
+            decode::luminance_of_bands(&bands, info.layout, info.nodata, &info.path)
+        }
+        _ => read_level(reader, level, 0, 0, w, h),
     }
 }
 

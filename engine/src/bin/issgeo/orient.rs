@@ -104,7 +104,7 @@ pub fn run(a: OrientArgs) -> Result<()> {
     let tex_path = a
         .texture
         .clone()
-        .unwrap_or_else(|| bundled("textures/BlackMarble_VIIRS_4096x2048.jpg"));
+        .unwrap_or_else(|| bundled(issgeo::pipeline::context::DEFAULT_REFERENCE));
     // The whole disc the ISS sees, at the footprint of a nadir pixel of
     // the search renders.
     let reference = Reference::open(&tex_path)?;

@@ -138,7 +138,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
     let tex_path = a
         .texture
         .clone()
-        .unwrap_or_else(|| bundled("textures/BlackMarble_VIIRS_4096x2048.jpg"));
+        .unwrap_or_else(|| bundled(issgeo::pipeline::context::DEFAULT_REFERENCE));
     let reference = Reference::open(&tex_path)?;
     let (texture, windows) = reference.texture_for_camera_with_report(&camera, &earth)?;
     let terrain = match &a.dem {

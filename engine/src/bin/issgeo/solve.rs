@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use issgeo::camera::{Camera, exif, sensor};
 use issgeo::orientation::blind::{self, BlindConfig, BlindOutcome, View};
 use issgeo::render::{RenderOptions, render};
-use issgeo::texture::Texture;
+use issgeo::texture::Reference;
 
 use crate::common::{OffsetArgs, OrbitArgs, bundled, parse_sensor_mm};
 
@@ -43,8 +43,11 @@ pub fn run(a: SolveArgs) -> Result<()> {
     let tex_path = a
         .texture
         .clone()
-        .unwrap_or_else(|| bundled("textures/BlackMarble_VIIRS_4096x2048.jpg"));
-    let texture = Texture::load(&tex_path)?;
+        .unwrap_or_else(|| bundled(issgeo::pipeline::context::DEFAULT_REFERENCE));
+    // The blind search samples the coarse level over the visible disc; each
+    // hypothesis is rendered from the windows its camera sees.
+    let reference = Reference::open(&tex_path)?;
+    let texture = reference.coarse_global();
     let photo = issgeo::pipeline::stages::load_photo(&a.photo)?;
     let view = View {
         intrinsics: k,
@@ -52,7 +55,7 @@ pub fn run(a: SolveArgs) -> Result<()> {
         position_ecef_m: state.pos_ecef_m,
     };
     let started = std::time::Instant::now();
-    let sol = blind::solve(&photo, &view, &texture, &BlindConfig::default())
+    let sol = blind::solve(&photo, &view, texture, &BlindConfig::default())
         .with_context(|| format!("blind pointing of {}", a.photo.display()))?;
     let elapsed = started.elapsed().as_secs_f64();
     let d = &sol.diagnostics;
@@ -125,7 +128,8 @@ pub fn run(a: SolveArgs) -> Result<()> {
         }));
         if let Some(out) = &a.out {
             std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-            let r = render(&cam, &earth, &texture, None, &RenderOptions::default())?;
+            let t = reference.texture_for_camera(&cam, &earth)?;
+            let r = render(&cam, &earth, &t, None, &RenderOptions::default())?;
             r.write_png(&out.join(format!("hypothesis_{i}.png")), 8)?;
         }
     }

@@ -423,6 +423,10 @@ fn the_window_budget_coarsens_the_finest_levels_first() {
     )
     .unwrap();
     let (t, r) = tight.texture_for_camera_with_report(&cam, &earth).unwrap();
+    // What a render reads, known without reading it (the matcher's scale).
+    assert_eq!(tight.render_texel_rad(&cam, &earth).unwrap(), t.texel_rad());
+    assert_eq!(roomy.render_texel_rad(&cam, &earth).unwrap(), roomy.texture_for_camera(&cam, &earth).unwrap().texel_rad());
+    assert!(tight.render_texel_rad(&cam, &earth).unwrap() > roomy.render_texel_rad(&cam, &earth).unwrap());
     assert!(r.coarsened_by >= 1, "{r:?}");
     assert!(r.windows.iter().map(|w| w.1 * w.2).sum::<usize>() <= total / 3);
     assert!(r.windows[0].0 >= 1, "{r:?}");
