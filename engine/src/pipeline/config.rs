@@ -143,8 +143,9 @@ pub struct PathsSection {
     /// GDAL reads in EPSG:4326 — GeoTIFF, COG, or a VRT of fine regional
     /// rasters over a coarse global one (`issgeo reference build`); read by
     /// window at the resolution each frame needs (see [`ReferenceSection`]).
-    /// Default: the bundled Black Marble 16384×8192 COG
-    /// ([`super::context::DEFAULT_REFERENCE`]).
+    /// Default: the bundled Black Marble 4096×2048
+    /// ([`super::context::DEFAULT_REFERENCE`]); the bundled 16384×8192 COG
+    /// ([`super::context::FINE_REFERENCE`]) is finer.
     pub texture: Option<PathBuf>,
     /// Folder with the DISK and LightGlue ONNX files (default: bundled).
     pub models: Option<PathBuf>,

@@ -20,9 +20,14 @@ use crate::texture::Reference;
 use crate::{Error, Result};
 
 /// The default night-lights reference, under the bundled `data/`: NASA
-/// Black Marble (VIIRS) 16384×8192 as a JPEG-in-TIFF COG with overviews
-/// (≈ 2.4 km texels), read by window (`data/textures/README.md`).
-pub const DEFAULT_REFERENCE: &str = "textures/BlackMarble_VIIRS_16384x8192.tif";
+/// Black Marble (VIIRS) 4096×2048 (≈ 10 km texels), held whole. The
+/// synthetic timelapses (`issgeo synth`, the demo) are rendered from it.
+pub const DEFAULT_REFERENCE: &str = "textures/BlackMarble_VIIRS_4096x2048.jpg";
+
+/// The finer bundled reference: the same Black Marble at 16384×8192
+/// (≈ 2.4 km texels) as a JPEG-in-TIFF COG with overviews, read by window
+/// (`data/textures/README.md`); give it as `[paths] texture`.
+pub const FINE_REFERENCE: &str = "textures/BlackMarble_VIIRS_16384x8192.tif";
 
 /// The repository's bundled `data/` folder (defaults for a checkout).
 pub fn bundled_data(rel: &str) -> PathBuf {

@@ -31,7 +31,7 @@
 //!   *before* averaging: their windows are read at level 0 and reduced
 //!   here (GDAL's overviews of sRGB codes would darken the lights), and they
 //!   may hold at most [`ReferenceOptions::max_colour_pixels`] pixels. Only
-//!   the coarse level of a colour COG with overviews (the bundled default,
+//!   the coarse level of a colour COG with overviews (the bundled 16k one,
 //!   `issgeo reference build --jpeg-quality`) is its own overview, so that
 //!   opening it stays cheap. A luminance COG from `issgeo reference build`
 //!   has no such limit.
