@@ -261,3 +261,82 @@ fn read_exr(path: &Path) -> Result<(usize, usize, Vec<f32>)> {
     };
     Ok((w, h, y))
 }
+
+/// Linear luminance of raster bands read from `path` (row-major, all of
+/// one length) laid out as `layout`, NaN where there is no data.
+///
+/// - Luminance: band 1 as it is, negative values 0; no data where it is not
+///   finite, equals `nodata`, or the alpha band (band 2) is 0.
+/// - sRGB: bands 1–3 decoded (`bits`-bit codes, exact transfer function)
+///   to Y (BT.709), times the alpha band (band 4) as a fraction of its
+///   full scale; no data where alpha is 0 or all three codes equal
+///   `nodata`.
+///
+/// # Errors
+/// Too few bands, or an sRGB code outside `0 ..= 2^bits − 1` (naming the
+/// file, the band and the pixel of the window).
+pub(crate) fn luminance_of_bands(
+    bands: &[Vec<f32>],
+    layout: crate::io::reference::BandLayout,
+    nodata: Option<f64>,
+    path: &Path,
+) -> Result<Vec<f32>> {
+    use crate::io::reference::BandLayout;
+    if bands.len() < layout.band_count() {
+        return Err(Error::decode(
+            path,
+            format!("{} bands read, the layout needs {}", bands.len(), layout.band_count()),
+        ));
+    }
+    let is_nodata = |v: f32| nodata.is_some_and(|nd| f64::from(v) == nd);
+    match layout {
+        BandLayout::Luminance { alpha } => Ok(bands[0]
+            .par_iter()
+            .enumerate()
+            .map(|(k, &v)| {
+                if !v.is_finite() || is_nodata(v) || (alpha && !(bands[1][k] > 0.0)) {
+                    f32::NAN
+                } else {
+                    v.max(0.0)
+                }
+            })
+            .collect()),
+        BandLayout::Srgb { bits, alpha } => {
+            let lut = decode_lut(bits);
+            let max = (lut.len() - 1) as f32;
+            let n = bands[0].len();
+            let mut out = vec![0f32; n];
+            const CHUNK: usize = 16_384;
+            out.par_chunks_mut(CHUNK)
+                .enumerate()
+                .try_for_each(|(c, o)| -> Result<()> {
+                    for (i, o) in o.iter_mut().enumerate() {
+                        let k = c * CHUNK + i;
+                        let a = if alpha { bands[3][k] / max } else { 1.0 };
+                        let (r, g, b) = (bands[0][k], bands[1][k], bands[2][k]);
+                        if !(a > 0.0) || (is_nodata(r) && is_nodata(g) && is_nodata(b)) {
+                            *o = f32::NAN;
+                            continue;
+                        }
+                        let mut idx = [0usize; 3];
+                        for (j, v) in [r, g, b].into_iter().enumerate() {
+                            if !(0.0..=max).contains(&v) {
+                                return Err(Error::decode_at(
+                                    path,
+                                    format!("band {}, window pixel {k}", j + 1),
+                                    format!(
+                                        "value {v} outside 0…{max}: a colour reference is \
+                                         {bits}-bit sRGB"
+                                    ),
+                                ));
+                            }
+                            idx[j] = (v + 0.5) as usize;
+                        }
+                        *o = luminance(lut[idx[0]], lut[idx[1]], lut[idx[2]]) * a.min(1.0);
+                    }
+                    Ok(())
+                })?;
+            Ok(out)
+        }
+    }
+}
