@@ -68,7 +68,10 @@ fn demo_runs_the_whole_pipeline_on_the_bundled_sample_and_reruns_for_free() {
     let n0 = ncc_on(&reference.texture_for_region(bounds, texel).unwrap(), &grid);
     let m = 0.7f64.to_radians();
     let wide = reference
-        .texture_for_region((bounds.0 - m, bounds.1 + m, bounds.2 - m, bounds.3 + m), texel)
+        .texture_for_region(
+            (bounds.0 - m, bounds.1 + m, bounds.2 - m, bounds.3 + m),
+            texel,
+        )
         .unwrap();
     let at = |dlon: f64, dlat: f64| {
         let g = issgeo::warp::GeoGrid {

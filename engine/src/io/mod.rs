@@ -16,8 +16,8 @@ pub mod vrt;
 
 pub use atomic::{sweep_stale_temps, temp_path_for, write_atomic, write_bytes_atomic};
 pub use raster::{
-    GeoTransform, Raster, read_raster, write_geotiff_f32,
-    write_geotiff_f64, write_geotiff_f64_nodata, write_geotiff_rgba, write_geotiff_u8,
+    GeoTransform, Raster, read_raster, write_geotiff_f32, write_geotiff_f64,
+    write_geotiff_f64_nodata, write_geotiff_rgba, write_geotiff_u8,
 };
 pub use vrt::{GeolocLayout, write_gcp_vrt, write_geolocation};
 

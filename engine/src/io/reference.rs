@@ -11,9 +11,9 @@
 
 use std::path::{Path, PathBuf};
 
+use gdal::Dataset;
 use gdal::raster::{GdalDataType, ResampleAlg};
 use gdal::spatial_ref::SpatialRef;
-use gdal::Dataset;
 
 use super::raster::{GeoTransform, gdal_err, open_dataset};
 use crate::{Error, Result};
@@ -167,7 +167,10 @@ fn check_crs(wkt: &str, path: &Path) -> Result<()> {
     let srs = SpatialRef::from_wkt(wkt).map_err(|e| {
         Error::decode(
             path,
-            format!("unknown CRS ({e}): \"{}\"; a reference must be in EPSG:4326", short(wkt)),
+            format!(
+                "unknown CRS ({e}): \"{}\"; a reference must be in EPSG:4326",
+                short(wkt)
+            ),
         )
     })?;
     let name = srs.name().unwrap_or_else(|| short(wkt));
@@ -308,12 +311,7 @@ impl WindowReader {
         for b in 1..=self.info.layout.band_count() {
             let band = self.ds.rasterband(b).map_err(|e| gdal_err(path, e))?;
             let buf = band
-                .read_as::<f32>(
-                    (x as isize, y as isize),
-                    (w, h),
-                    (out_w, out_h),
-                    Some(alg),
-                )
+                .read_as::<f32>((x as isize, y as isize), (w, h), (out_w, out_h), Some(alg))
                 .map_err(|e| self.read_error(e, (x, y, w, h)))?;
             bands.push(buf.into_shape_and_vec().1);
         }
@@ -322,7 +320,11 @@ impl WindowReader {
 
     /// A failed read, with the failing source of a VRT named when one of
     /// its files cannot be opened or read where the window overlaps it.
-    fn read_error(&self, e: gdal::errors::GdalError, window: (usize, usize, usize, usize)) -> Error {
+    fn read_error(
+        &self,
+        e: gdal::errors::GdalError,
+        window: (usize, usize, usize, usize),
+    ) -> Error {
         let path = &self.info.path;
         let mut message = e.to_string();
         if self.info.driver == "VRT" {
@@ -349,7 +351,12 @@ fn vrt_sources_resample(path: &Path) -> bool {
         return false;
     };
     let mut n = 0;
-    for tag in ["<SimpleSource", "<ComplexSource", "<AveragedSource", "<KernelFilteredSource"] {
+    for tag in [
+        "<SimpleSource",
+        "<ComplexSource",
+        "<AveragedSource",
+        "<KernelFilteredSource",
+    ] {
         for (i, _) in text.match_indices(tag) {
             n += 1;
             let end = text[i..].find('>').map_or(text.len(), |e| i + e);
@@ -400,14 +407,8 @@ fn failing_vrt_source(
     window: (usize, usize, usize, usize),
 ) -> Option<String> {
     let g = info.geotransform;
-    let (lon0, lat1) = (
-        g[0] + window.0 as f64 * g[1],
-        g[3] + window.1 as f64 * g[5],
-    );
-    let (lon1, lat0) = (
-        lon0 + window.2 as f64 * g[1],
-        lat1 + window.3 as f64 * g[5],
-    );
+    let (lon0, lat1) = (g[0] + window.0 as f64 * g[1], g[3] + window.1 as f64 * g[5]);
+    let (lon1, lat0) = (lon0 + window.2 as f64 * g[1], lat1 + window.3 as f64 * g[5]);
     for src in vrt_sources(vrt) {
         let ds = match open_dataset(&src) {
             Ok(ds) => ds,
@@ -427,12 +428,7 @@ fn failing_vrt_source(
         let (cw, rh) = ((c1 - c0) as usize, (r1 - r0) as usize);
         for b in 1..=ds.raster_count() {
             let read = ds.rasterband(b).and_then(|band| {
-                band.read_as::<f32>(
-                    (c0 as isize, r0 as isize),
-                    (cw, rh),
-                    (cw, rh),
-                    None,
-                )
+                band.read_as::<f32>((c0 as isize, r0 as isize), (cw, rh), (cw, rh), None)
             });
             if let Err(e) = read {
                 return Some(format!("{} ({e})", src.display()));
@@ -468,7 +464,13 @@ mod tests {
         image::RgbImage::new(64, 32).save(&png).unwrap();
         let g = reference_info(&png).unwrap();
         assert!(g.assumed_global && g.wraps());
-        assert_eq!(g.layout, BandLayout::Srgb { bits: 8, alpha: false });
+        assert_eq!(
+            g.layout,
+            BandLayout::Srgb {
+                bits: 8,
+                alpha: false
+            }
+        );
     }
 
     #[test]
@@ -479,7 +481,10 @@ mod tests {
         let p = dir.path().join("merc.tif");
         crate::io::write_geotiff_f32(&p, 4, 4, &[&v], &[], Some(gt), Some(3857)).unwrap();
         let e = reference_info(&p).unwrap_err().to_string();
-        assert!(e.contains("merc.tif") && e.contains("projected") && e.contains("Mercator"), "{e}");
+        assert!(
+            e.contains("merc.tif") && e.contains("projected") && e.contains("Mercator"),
+            "{e}"
+        );
         // An engineering (local) CRS.
         let local = dir.path().join("local.tif");
         write_with_wkt(&local, r#"LOCAL_CS["bench frame",UNIT["metre",1]]"#);
@@ -492,7 +497,8 @@ mod tests {
         let mut ds = driver
             .create_with_band_type::<f32, _>(path, 4, 4, 1)
             .unwrap();
-        ds.set_geo_transform(&[0.0, 1.0, 0.0, 4.0, 0.0, -1.0]).unwrap();
+        ds.set_geo_transform(&[0.0, 1.0, 0.0, 4.0, 0.0, -1.0])
+            .unwrap();
         ds.set_projection(wkt).unwrap();
         ds.close().unwrap();
     }

@@ -311,7 +311,13 @@ fn orient_blind(
                 continue;
             }
         }
-        let result = orient_one(ctx, f, &reference, &mut matcher, prev.as_ref().map(|p| &p.0));
+        let result = orient_one(
+            ctx,
+            f,
+            &reference,
+            &mut matcher,
+            prev.as_ref().map(|p| &p.0),
+        );
         let s = match result {
             Ok(o) => {
                 o.record.save(&out)?;
@@ -468,15 +474,31 @@ fn orient_one(
     let m = matcher
         .as_ref()
         .ok_or_else(|| Error::no_data("no matcher"))?;
-    // The scene of a verification render from `model`: the windows that
-    // camera sees (the refinement's small moves stay within their margins;
-    // beyond them the coarse level serves).
-    let scene_texture = |model: &CameraModel| -> Result<crate::texture::Texture> {
-        let cam = model.camera(&view.intrinsics, &ctx.earth, g.position_ecef_m, g.velocity_ecef_m_s);
-        reference.texture_for_camera(&cam, &ctx.earth)
-    };
+    // A verification render from `start` reads the windows that camera
+    // sees (the refinement's small moves stay within their margins; beyond
+    // them the coarse level serves). Each round matches at the scale the reference supports there
+    // (`matching_long_side`, the match stage's rule) and no larger than the
+    // options ask: above it the render is a blur the detector finds nothing
+    // in (measured: 228 inliers at 640 px, 2 matches at 1024 px on a
+    // synthbench frame against the 4096 reference).
     let refine_from = |start: &CameraModel, opts: &RefineOptions| {
-        let texture = scene_texture(start)?;
+        let cam = start.camera(
+            &view.intrinsics,
+            &ctx.earth,
+            g.position_ecef_m,
+            g.velocity_ecef_m_s,
+        );
+        let texture = reference.texture_for_camera(&cam, &ctx.earth)?;
+        let texel_rad = reference.render_texel_rad(&cam, &ctx.earth)?;
+        let opts = RefineOptions {
+            render_long_side: crate::orientation::refine::matching_long_side(
+                &cam,
+                &ctx.earth,
+                texel_rad,
+                opts.render_long_side,
+            ),
+            ..*opts
+        };
         let scene = Scene {
             intrinsics: view.intrinsics,
             earth: ctx.earth,
@@ -484,7 +506,7 @@ fn orient_one(
             velocity_ecef_m_s: g.velocity_ecef_m_s,
             texture: &texture,
         };
-        refine_pointing(&scene, &photo, start, m, opts)
+        refine_pointing(&scene, &photo, start, m, &opts)
     };
     // Screening: one round at no more than 640 px (a wrong hypothesis
     // gives next to nothing at any size); the winner is refined at the

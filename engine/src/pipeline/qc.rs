@@ -386,7 +386,8 @@ pub fn assess(ctx: &Context, frames: &[Frame], status: &mut StatusFile) -> Resul
                 }
                 if let Some(r) = &reference {
                     let cam = c.camera();
-                    let t = r.texture_for_camera(&ssim_camera(&cam, q.ssim_long_side), &ctx.earth)?;
+                    let t =
+                        r.texture_for_camera(&ssim_camera(&cam, q.ssim_long_side), &ctx.earth)?;
                     let img = load_photo(photo)?;
                     let v = render_ssim(&img, &cam, &ctx.earth, &t, q.ssim_long_side)?;
                     s.metrics.insert("qc_ssim".into(), v);

@@ -732,7 +732,11 @@ mod gdal_tests {
         assert_eq!(small.coarse_level(), 2);
         let (cw, _, coarse) = small.coarse_global().level(0).unwrap();
         assert_eq!(cw, 300);
-        assert!((coarse[40 * 300 + 40] - lit).abs() < 0.02 * lit, "{} vs {lit}", coarse[40 * 300 + 40]);
+        assert!(
+            (coarse[40 * 300 + 40] - lit).abs() < 0.02 * lit,
+            "{} vs {lit}",
+            coarse[40 * 300 + 40]
+        );
         // Not for a grey picture, a VRT, or with a max error.
         let grey = dir.path().join("grey.png");
         image::GrayImage::from_fn(200, 100, |_, _| image::Luma([9]))

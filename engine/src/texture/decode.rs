@@ -285,7 +285,11 @@ pub(crate) fn luminance_of_bands(
     if bands.len() < layout.band_count() {
         return Err(Error::decode(
             path,
-            format!("{} bands read, the layout needs {}", bands.len(), layout.band_count()),
+            format!(
+                "{} bands read, the layout needs {}",
+                bands.len(),
+                layout.band_count()
+            ),
         ));
     }
     let is_nodata = |v: f32| nodata.is_some_and(|nd| f64::from(v) == nd);

@@ -532,7 +532,13 @@ mod tests {
             lat_north_rad: 2.0,
             ..d
         };
-        let msg = bad.validate(std::path::Path::new("w.tif")).unwrap_err().to_string();
-        assert!(msg.contains("w.tif") && msg.contains("not a lon/lat grid"), "{msg}");
+        let msg = bad
+            .validate(std::path::Path::new("w.tif"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("w.tif") && msg.contains("not a lon/lat grid"),
+            "{msg}"
+        );
     }
 }

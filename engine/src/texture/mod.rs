@@ -41,13 +41,13 @@ use std::f64::consts::FRAC_PI_2;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use grid::Grid;
 pub use grid::GridExtent;
+#[cfg(test)]
+use grid::{fast_log2, fract_floor};
 pub use reference::{
     LinearWindow, Reference, ReferenceOptions, WindowReport, grid_region, visible_disc_bounds,
 };
-use grid::Grid;
-#[cfg(test)]
-use grid::{fast_log2, fract_floor};
 
 use crate::{Error, Result};
 

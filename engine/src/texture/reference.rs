@@ -358,7 +358,10 @@ impl Reference {
             return Ok((self.coarse.clone(), report));
         }
         let windows = self.read_plans(&plans)?;
-        report.windows = plans.iter().map(|p| (p.level, p.cols(), p.rows())).collect();
+        report.windows = plans
+            .iter()
+            .map(|p| (p.level, p.cols(), p.rows()))
+            .collect();
         Ok((Texture::stacked(&windows, &self.coarse), report))
     }
 
@@ -424,17 +427,13 @@ impl Reference {
             .iter()
             .map(|s| level_for(s.footprint, dlat0).min(self.coarse_level))
             .collect();
-        let mut floor = needed
-            .iter()
-            .copied()
-            .min()
-            .unwrap_or(self.coarse_level);
+        let mut floor = needed.iter().copied().min().unwrap_or(self.coarse_level);
         loop {
             let plans = self.plan(&samples, &needed, floor, spacing, pole);
             let texels: usize = plans.iter().map(|p| p.texels()).sum();
             if texels <= self.opts.max_window_texels || floor >= self.coarse_level {
-                report.coarsened_by = floor
-                    - needed.iter().copied().min().unwrap_or(self.coarse_level);
+                report.coarsened_by =
+                    floor - needed.iter().copied().min().unwrap_or(self.coarse_level);
                 return Ok((plans, report));
             }
             floor += 1;
@@ -486,21 +485,23 @@ impl Reference {
     pub fn linear_window(&self, bounds: LatLonBounds, texel_rad: f64) -> Result<LinearWindow> {
         let level = level_for(texel_rad, self.extent.dlat_rad()).min(self.coarse_level);
         let texel = self.extent.dlat_rad() * (1u64 << level) as f64;
-        let plan = self.region_plan(widen(bounds, 2.0 * texel), level).ok_or_else(|| {
-            Error::no_data(format!(
-                "{} does not cover lat {:.4}..{:.4}°, lon {:.4}..{:.4}° (its extent is lat \
+        let plan = self
+            .region_plan(widen(bounds, 2.0 * texel), level)
+            .ok_or_else(|| {
+                Error::no_data(format!(
+                    "{} does not cover lat {:.4}..{:.4}°, lon {:.4}..{:.4}° (its extent is lat \
                  {:.4}..{:.4}°, lon {:.4}..{:.4}°)",
-                self.path.display(),
-                bounds.0.to_degrees(),
-                bounds.1.to_degrees(),
-                bounds.2.to_degrees(),
-                bounds.3.to_degrees(),
-                self.extent.lat_south_rad().to_degrees(),
-                self.extent.lat_north_rad.to_degrees(),
-                self.extent.lon_west_rad.to_degrees(),
-                (self.extent.lon_west_rad + self.extent.lon_span_rad).to_degrees()
-            ))
-        })?;
+                    self.path.display(),
+                    bounds.0.to_degrees(),
+                    bounds.1.to_degrees(),
+                    bounds.2.to_degrees(),
+                    bounds.3.to_degrees(),
+                    self.extent.lat_south_rad().to_degrees(),
+                    self.extent.lat_north_rad.to_degrees(),
+                    self.extent.lon_west_rad.to_degrees(),
+                    (self.extent.lon_west_rad + self.extent.lon_span_rad).to_degrees()
+                ))
+            })?;
         let values = if level == self.coarse_level {
             self.coarse_values(&plan)
         } else {
@@ -676,7 +677,10 @@ impl Reference {
 /// east–west (all longitudes near a pole).
 fn widen(bounds: LatLonBounds, margin_rad: f64) -> LatLonBounds {
     let (a, b, c, d) = bounds;
-    let (a, b) = ((a - margin_rad).max(-FRAC_PI_2), (b + margin_rad).min(FRAC_PI_2));
+    let (a, b) = (
+        (a - margin_rad).max(-FRAC_PI_2),
+        (b + margin_rad).min(FRAC_PI_2),
+    );
     let edge = a.abs().max(b.abs());
     if edge >= FRAC_PI_2 - 1e-6 {
         return (a, b, -PI, PI);
@@ -755,7 +759,10 @@ impl WindowPlan {
     /// Level-0 pixels `[a, b)` under level columns `[ca, cb)` (clipped).
     fn level0_cols(&self, ca: usize, cb: usize) -> (usize, usize) {
         let s = 1usize << self.level;
-        ((ca * s).min(self.raster_width), (cb * s).min(self.raster_width))
+        (
+            (ca * s).min(self.raster_width),
+            (cb * s).min(self.raster_width),
+        )
     }
     fn level0_rows(&self) -> (usize, usize) {
         let s = 1usize << self.level;
@@ -793,7 +800,11 @@ impl WindowPlan {
         GridExtent {
             lon_west_rad: e.lon_west_rad + self.c0 as f64 * s * e.dlon_rad(),
             lat_north_rad: e.lat_north_rad - y0 as f64 * e.dlat_rad(),
-            lon_span_rad: if full { e.lon_span_rad } else { cols0 * e.dlon_rad() },
+            lon_span_rad: if full {
+                e.lon_span_rad
+            } else {
+                cols0 * e.dlon_rad()
+            },
             lat_span_rad: (y1 - y0) as f64 * e.dlat_rad(),
             width: self.cols(),
             height: self.rows(),
@@ -901,7 +912,13 @@ fn box_reduce(v: &[f32], w: usize, h: usize, f: usize) -> Vec<f32> {
     }
     sum.iter()
         .zip(&n)
-        .map(|(&s, &k)| if k > 0 { (s / f64::from(k)) as f32 } else { f32::NAN })
+        .map(|(&s, &k)| {
+            if k > 0 {
+                (s / f64::from(k)) as f32
+            } else {
+                f32::NAN
+            }
+        })
         .collect()
 }
 

@@ -76,7 +76,9 @@ fn camera_over(lat: f64, lon: f64, yaw_deg: f64, pitch_deg: f64, k: Intrinsics) 
 
 /// 8-bit sRGB codes of a render (what the PNG holds).
 fn codes(l: &[f32]) -> Vec<u8> {
-    l.iter().map(|&v| (srgb_encode(v) * 255.0 + 0.5) as u8).collect()
+    l.iter()
+        .map(|&v| (srgb_encode(v) * 255.0 + 0.5) as u8)
+        .collect()
 }
 
 /// The two renders agree: no 8-bit code differs by more than `max_code`,
@@ -98,13 +100,21 @@ fn assert_same_render(a: &[f32], b: &[f32], max_code: u8, frac: f64, label: &str
         a.iter().map(|&v| f64::from(v)).sum::<f64>(),
         b.iter().map(|&v| f64::from(v)).sum::<f64>(),
     );
-    eprintln!("{label}: {differ} of {lit} pixels differ, by ≤ {worst} codes; light {sa:.3} vs {sb:.3}");
-    assert!(worst <= max_code, "{label}: a pixel differs by {worst} codes");
+    eprintln!(
+        "{label}: {differ} of {lit} pixels differ, by ≤ {worst} codes; light {sa:.3} vs {sb:.3}"
+    );
+    assert!(
+        worst <= max_code,
+        "{label}: a pixel differs by {worst} codes"
+    );
     assert!(
         differ as f64 <= frac * lit as f64,
         "{label}: {differ} of {lit} pixels differ"
     );
-    assert!((sa / sb - 1.0).abs() < 1e-3, "{label}: total light {sa} vs {sb}");
+    assert!(
+        (sa / sb - 1.0).abs() < 1e-3,
+        "{label}: total light {sa} vs {sb}"
+    );
     (differ, worst)
 }
 
@@ -127,8 +137,14 @@ fn regional_windows_at_several_levels_render_as_the_whole_raster() {
     let r = Reference::open_with(&path, &opts).unwrap();
     assert_eq!(r.coarse_level(), 4);
     assert_eq!(r.info().unwrap().overviews, 3);
-    let whole = Texture::from_grid(GridExtent::from_geotransform_deg(gt, w, h), data, &path, None, 0.0)
-        .unwrap();
+    let whole = Texture::from_grid(
+        GridExtent::from_geotransform_deg(gt, w, h),
+        data,
+        &path,
+        None,
+        0.0,
+    )
+    .unwrap();
     let earth = EarthModel::Wgs84;
     let cam = camera_over(38.0, 12.0, 30.0, 60.0, intrinsics(640, 427, 28.0));
     let (t, report) = r.texture_for_camera_with_report(&cam, &earth).unwrap();
@@ -163,8 +179,14 @@ fn global_windows_across_the_dateline_and_near_a_pole_render_as_the_whole_raster
     for (label, cam) in [
         // Looking east across the antimeridian, small frame: 10–100 km
         // footprints over 18 km texels.
-        ("dateline", camera_over(-30.0, 179.5, -90.0, 55.0, intrinsics(120, 80, 24.0))),
-        ("pole", camera_over(84.0, 20.0, 0.0, 55.0, intrinsics(120, 80, 24.0))),
+        (
+            "dateline",
+            camera_over(-30.0, 179.5, -90.0, 55.0, intrinsics(120, 80, 24.0)),
+        ),
+        (
+            "pole",
+            camera_over(84.0, 20.0, 0.0, 55.0, intrinsics(120, 80, 24.0)),
+        ),
     ] {
         let (t, report) = r.texture_for_camera_with_report(&cam, &earth).unwrap();
         eprintln!("{label}: {report:?}");
@@ -177,7 +199,11 @@ fn global_windows_across_the_dateline_and_near_a_pole_render_as_the_whole_raster
     let cam = camera_over(-30.0, 179.5, -90.0, 55.0, intrinsics(120, 80, 24.0));
     let t = r.texture_for_camera(&cam, &earth).unwrap();
     let e = t.grid_extent(0).unwrap();
-    assert!(e.lon_west_rad.to_degrees() < 180.0 && (e.lon_west_rad + e.lon_span_rad).to_degrees() > 180.0, "{e:?}");
+    assert!(
+        e.lon_west_rad.to_degrees() < 180.0
+            && (e.lon_west_rad + e.lon_span_rad).to_degrees() > 180.0,
+        "{e:?}"
+    );
 }
 
 #[test]
@@ -187,10 +213,24 @@ fn a_regional_raster_over_a_global_one_joins_without_seams() {
     // the VRT read whole, across the regional edge.
     let dir = tempfile::tempdir().unwrap();
     let global = lights(360, 180, 3);
-    let g = cog(dir.path(), "g", 360, 180, &global, [-180.0, 1.0, 0.0, 90.0, 0.0, -1.0]);
+    let g = cog(
+        dir.path(),
+        "g",
+        360,
+        180,
+        &global,
+        [-180.0, 1.0, 0.0, 90.0, 0.0, -1.0],
+    );
     let (rw, rh) = (160, 128);
     let regional = lights(rw, rh, 4);
-    let rg = cog(dir.path(), "r", rw, rh, &regional, [5.0, 0.125, 0.0, 50.0, 0.0, -0.125]);
+    let rg = cog(
+        dir.path(),
+        "r",
+        rw,
+        rh,
+        &regional,
+        [5.0, 0.125, 0.0, 50.0, 0.0, -0.125],
+    );
     let vrt = dir.path().join("ref.vrt");
     crate::io::refbuild::write_reference_vrt(&vrt, &[g, rg]).unwrap();
     let info = crate::io::reference::reference_info(&vrt).unwrap();
@@ -204,12 +244,20 @@ fn a_regional_raster_over_a_global_one_joins_without_seams() {
     // The whole VRT at full resolution (4 M texels: fine for a test).
     let reader = WindowReader::open(&vrt).unwrap();
     let bands = reader.read(0, 0, 2880, 1440, 2880, 1440).unwrap();
-    let full: Vec<f32> = bands[0].iter().map(|v| if v.is_finite() { v.max(0.0) } else { 0.0 }).collect();
+    let full: Vec<f32> = bands[0]
+        .iter()
+        .map(|v| if v.is_finite() { v.max(0.0) } else { 0.0 })
+        .collect();
     // The regional lights are there at full resolution.
-    let at = |lon: f64, lat: f64| full[((90.0 - lat) * 8.0) as usize * 2880 + ((lon + 180.0) * 8.0) as usize];
+    let at = |lon: f64, lat: f64| {
+        full[((90.0 - lat) * 8.0) as usize * 2880 + ((lon + 180.0) * 8.0) as usize]
+    };
     let k = regional.iter().position(|&v| v > 0.5).unwrap();
     let (ri, rj) = ((k % rw) as f64, (k / rw) as f64);
-    assert_eq!(at(5.0 + (ri + 0.5) * 0.125, 50.0 - (rj + 0.5) * 0.125), regional[k]);
+    assert_eq!(
+        at(5.0 + (ri + 0.5) * 0.125, 50.0 - (rj + 0.5) * 0.125),
+        regional[k]
+    );
     let whole = Texture::from_luminance(2880, 1440, full, &vrt).unwrap();
     let earth = EarthModel::Wgs84;
     // Over the regional raster's south-east corner (25° E, 34° N), looking
@@ -233,7 +281,10 @@ fn a_regional_raster_over_a_global_one_joins_without_seams() {
         })
         .count();
     let n = a.latlon.lat_rad.iter().filter(|v| !v.is_nan()).count();
-    assert!(inside > n / 10 && inside < n * 9 / 10, "{inside} of {n} pixels inside the regional raster");
+    assert!(
+        inside > n / 10 && inside < n * 9 / 10,
+        "{inside} of {n} pixels inside the regional raster"
+    );
     assert_same_render(&a.luminance, &b.luminance, 1, 0.002, "regional over global");
 }
 
@@ -278,12 +329,19 @@ fn colour_rasters_are_decoded_before_they_are_averaged() {
     };
     let r = Reference::open_with(&p, &opts).unwrap();
     assert_eq!(r.coarse_level(), 2);
-    let lin: Vec<f32> = rgb.chunks(4).map(|px| if px[0] == 255 { 1.0 } else { 0.0 }).collect();
+    let lin: Vec<f32> = rgb
+        .chunks(4)
+        .map(|px| if px[0] == 255 { 1.0 } else { 0.0 })
+        .collect();
     let whole = Texture::from_luminance(w, h, lin, &p).unwrap();
     let (cw, _, coarse) = r.coarse_global().level(0).unwrap();
     let (_, _, want) = whole.level(2).unwrap();
     assert_eq!(cw, 128);
-    let worst = coarse.iter().zip(want).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+    let worst = coarse
+        .iter()
+        .zip(want)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0f32, f32::max);
     assert!(worst < 1e-6, "coarse level vs linear mip: {worst}");
     // Too many colour pixels for the limit: refused, naming the file.
     let small = ReferenceOptions {
@@ -291,14 +349,24 @@ fn colour_rasters_are_decoded_before_they_are_averaged() {
         ..opts
     };
     let e = Reference::open_with(&p, &small).unwrap_err().to_string();
-    assert!(e.contains("colour.tif") && e.contains("reference build"), "{e}");
+    assert!(
+        e.contains("colour.tif") && e.contains("reference build"),
+        "{e}"
+    );
 }
 
 #[test]
 fn a_frame_the_reference_does_not_cover_is_an_error_naming_it() {
     let dir = tempfile::tempdir().unwrap();
     let (w, h) = (200, 130);
-    let path = cog(dir.path(), "italy", w, h, &lights(w, h, 5), [0.0, 0.1, 0.0, 48.0, 0.0, -0.1]);
+    let path = cog(
+        dir.path(),
+        "italy",
+        w,
+        h,
+        &lights(w, h, 5),
+        [0.0, 0.1, 0.0, 48.0, 0.0, -0.1],
+    );
     let r = Reference::open_with(&path, &no_black()).unwrap();
     let earth = EarthModel::Wgs84;
     // Over the US Midwest.
@@ -306,7 +374,10 @@ fn a_frame_the_reference_does_not_cover_is_an_error_naming_it() {
     let e = r.texture_for_camera(&cam, &earth).unwrap_err();
     let msg = e.to_string();
     assert!(matches!(e, Error::NoData { .. }), "{e:?}");
-    assert!(msg.contains("italy.tif") && msg.contains("covers 0.0%"), "{msg}");
+    assert!(
+        msg.contains("italy.tif") && msg.contains("covers 0.0%"),
+        "{msg}"
+    );
     // Over Italy it is fine, and the coverage of the visible ground is
     // judged from the raster's data, not its box.
     let cam = camera_over(42.0, 12.0, 0.0, 10.0, intrinsics(160, 107, 24.0));
@@ -318,9 +389,23 @@ fn a_frame_the_reference_does_not_cover_is_an_error_naming_it() {
 #[test]
 fn a_corrupt_tile_inside_a_vrt_names_the_tile() {
     let dir = tempfile::tempdir().unwrap();
-    let good = cog(dir.path(), "good", 256, 128, &lights(256, 128, 6), [-180.0, 1.40625, 0.0, 90.0, 0.0, -1.40625]);
+    let good = cog(
+        dir.path(),
+        "good",
+        256,
+        128,
+        &lights(256, 128, 6),
+        [-180.0, 1.40625, 0.0, 90.0, 0.0, -1.40625],
+    );
     let (w, h) = (1024, 1024);
-    let bad = cog(dir.path(), "bad_tile", w, h, &lights(w, h, 7), [0.0, 0.01, 0.0, 50.0, 0.0, -0.01]);
+    let bad = cog(
+        dir.path(),
+        "bad_tile",
+        w,
+        h,
+        &lights(w, h, 7),
+        [0.0, 0.01, 0.0, 50.0, 0.0, -0.01],
+    );
     let vrt = dir.path().join("ref.vrt");
     crate::io::refbuild::write_reference_vrt(&vrt, &[good, bad.clone()]).unwrap();
     // Overwrite the middle of the file (tile data) with garbage.
@@ -344,7 +429,10 @@ fn a_corrupt_tile_inside_a_vrt_names_the_tile() {
             r.texture_for_camera(&cam, &earth).unwrap_err().to_string()
         }
     };
-    assert!(msg.contains("ref.vrt") && msg.contains("bad_tile.tif"), "{msg}");
+    assert!(
+        msg.contains("ref.vrt") && msg.contains("bad_tile.tif"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -360,7 +448,12 @@ fn region_textures_and_linear_windows_read_the_level_asked_for() {
     };
     let r = Reference::open_with(&path, &opts).unwrap();
     let d = 0.01f64.to_radians();
-    let bounds = (40f64.to_radians(), 41f64.to_radians(), 10f64.to_radians(), 11.5f64.to_radians());
+    let bounds = (
+        40f64.to_radians(),
+        41f64.to_radians(),
+        10f64.to_radians(),
+        11.5f64.to_radians(),
+    );
     // At the raster's texel: level 0, the raster's own values.
     let lw = r.linear_window(bounds, d).unwrap();
     assert!((lw.geotransform[1] - 0.01).abs() < 1e-12);
@@ -379,18 +472,41 @@ fn region_textures_and_linear_windows_read_the_level_asked_for() {
         .map(|(x, y)| f64::from(data[(r2 + y) * w + c2 + x]))
         .sum::<f64>()
         / 16.0;
-    assert!((f64::from(lw2.values[0]) - mean).abs() < 1e-5, "{} vs {mean}", lw2.values[0]);
+    assert!(
+        (f64::from(lw2.values[0]) - mean).abs() < 1e-5,
+        "{} vs {mean}",
+        lw2.values[0]
+    );
     // Partly outside the raster: only its part is read.
-    let off = (45f64.to_radians(), 55f64.to_radians(), 25f64.to_radians(), 35f64.to_radians());
+    let off = (
+        45f64.to_radians(),
+        55f64.to_radians(),
+        25f64.to_radians(),
+        35f64.to_radians(),
+    );
     let lw3 = r.linear_window(off, d).unwrap();
     assert!(lw3.geotransform[0] + lw3.width as f64 * 0.01 <= 30.72 + 1e-9);
     assert!(lw3.geotransform[3] <= 50.0 + 1e-9);
-    let away = (-10f64.to_radians(), -5f64.to_radians(), 100f64.to_radians(), 110f64.to_radians());
+    let away = (
+        -10f64.to_radians(),
+        -5f64.to_radians(),
+        100f64.to_radians(),
+        110f64.to_radians(),
+    );
     let e = r.linear_window(away, d).unwrap_err().to_string();
-    assert!(e.contains("regional.tif") && e.contains("does not cover"), "{e}");
+    assert!(
+        e.contains("regional.tif") && e.contains("does not cover"),
+        "{e}"
+    );
     // A region texture samples like the whole raster inside the region.
-    let whole = Texture::from_grid(GridExtent::from_geotransform_deg(gt, w, h), data, &path, None, 0.0)
-        .unwrap();
+    let whole = Texture::from_grid(
+        GridExtent::from_geotransform_deg(gt, w, h),
+        data,
+        &path,
+        None,
+        0.0,
+    )
+    .unwrap();
     let t = r.texture_for_region(bounds, 2.0 * d).unwrap();
     assert_eq!(t.grid_count(), 2);
     let mut rng = Rng(3);
@@ -407,10 +523,24 @@ fn region_textures_and_linear_windows_read_the_level_asked_for() {
 fn the_window_budget_coarsens_the_finest_levels_first() {
     let dir = tempfile::tempdir().unwrap();
     let (w, h) = (3072, 2048);
-    let path = cog(dir.path(), "regional", w, h, &lights(w, h, 10), [0.0, 0.01, 0.0, 50.0, 0.0, -0.01]);
+    let path = cog(
+        dir.path(),
+        "regional",
+        w,
+        h,
+        &lights(w, h, 10),
+        [0.0, 0.01, 0.0, 50.0, 0.0, -0.01],
+    );
     let earth = EarthModel::Wgs84;
     let cam = camera_over(38.0, 12.0, 30.0, 60.0, intrinsics(640, 427, 28.0));
-    let roomy = Reference::open_with(&path, &ReferenceOptions { coarse_max_width: 256, ..no_black() }).unwrap();
+    let roomy = Reference::open_with(
+        &path,
+        &ReferenceOptions {
+            coarse_max_width: 256,
+            ..no_black()
+        },
+    )
+    .unwrap();
     let (_, full) = roomy.texture_for_camera_with_report(&cam, &earth).unwrap();
     let total: usize = full.windows.iter().map(|w| w.1 * w.2).sum();
     let tight = Reference::open_with(
@@ -425,8 +555,14 @@ fn the_window_budget_coarsens_the_finest_levels_first() {
     let (t, r) = tight.texture_for_camera_with_report(&cam, &earth).unwrap();
     // What a render reads, known without reading it (the matcher's scale).
     assert_eq!(tight.render_texel_rad(&cam, &earth).unwrap(), t.texel_rad());
-    assert_eq!(roomy.render_texel_rad(&cam, &earth).unwrap(), roomy.texture_for_camera(&cam, &earth).unwrap().texel_rad());
-    assert!(tight.render_texel_rad(&cam, &earth).unwrap() > roomy.render_texel_rad(&cam, &earth).unwrap());
+    assert_eq!(
+        roomy.render_texel_rad(&cam, &earth).unwrap(),
+        roomy.texture_for_camera(&cam, &earth).unwrap().texel_rad()
+    );
+    assert!(
+        tight.render_texel_rad(&cam, &earth).unwrap()
+            > roomy.render_texel_rad(&cam, &earth).unwrap()
+    );
     assert!(r.coarsened_by >= 1, "{r:?}");
     assert!(r.windows.iter().map(|w| w.1 * w.2).sum::<usize>() <= total / 3);
     assert!(r.windows[0].0 >= 1, "{r:?}");
@@ -443,7 +579,11 @@ fn the_visible_disc_from_the_iss_is_about_20_degrees_around_the_sub_point() {
     let g = Geodetic::from_degrees(40.0, -90.0, 420_000.0);
     let (a, b, c, d) = visible_disc_bounds(&earth, earth.to_ecef(g), 0.0);
     // Horizon at 420 km: acos(R / (R + h)) ≈ 20.4°.
-    assert!((40.0 - a.to_degrees() - 20.4).abs() < 0.3, "{}", a.to_degrees());
+    assert!(
+        (40.0 - a.to_degrees() - 20.4).abs() < 0.3,
+        "{}",
+        a.to_degrees()
+    );
     assert!((b.to_degrees() - 40.0 - 20.4).abs() < 0.3);
     assert!(c.to_degrees() < -90.0 - 26.0 && d.to_degrees() > -90.0 + 26.0);
     let polar = Geodetic::from_degrees(80.0, 0.0, 420_000.0);
