@@ -139,21 +139,12 @@ pub const MATCH_PX_PER_TEXEL: f64 = 2.5;
 /// Smallest detector long side the scale rule picks, px.
 pub const MIN_MATCH_LONG_SIDE: u32 = 512;
 
-/// The detector long side for matching a photo against a render of a
-/// reference with texels of `texel_rad` (great-circle angle) seen through
-/// `camera`: the size at which one reference texel at the median slant
-/// range of the frame spans [`MATCH_PX_PER_TEXEL`] pixels, within
-/// [[`MIN_MATCH_LONG_SIDE`], `max_long_side`] and never above the image.
-pub fn matching_long_side(
-    camera: &Camera,
-    earth: &EarthModel,
-    texel_rad: f64,
-    max_long_side: u32,
-) -> u32 {
+/// Photo pixels one reference texel of `texel_rad` (great-circle angle)
+/// spans at the median slant range of the frame seen through `camera`
+/// (rays over a 9×9 grid of the frame); `None` when no ray hits the Earth
+/// or the texel is not positive.
+pub fn texel_photo_px(camera: &Camera, earth: &EarthModel, texel_rad: f64) -> Option<f64> {
     let k = &camera.intrinsics;
-    let long_px = k.width_px.max(k.height_px);
-    let cap = max_long_side.min(long_px).max(crate::matcher::MIN_IMAGE_PX);
-    // Median slant range over a coarse grid of the frame's rays.
     let mut ranges = Vec::new();
     for j in 0..9 {
         for i in 0..9 {
@@ -166,14 +157,36 @@ pub fn matching_long_side(
         }
     }
     if ranges.is_empty() || !(texel_rad > 0.0) {
-        return cap;
+        return None;
     }
     ranges.sort_by(|a, b| a.total_cmp(b));
     let range = ranges[ranges.len() / 2];
     let (a, _) = earth.semi_axes_m();
     let texel_angle = texel_rad * a / range;
-    let fov = 2.0 * (0.5 * long_px as f64 / k.focal_px()).atan();
-    let want = (MATCH_PX_PER_TEXEL * fov / texel_angle).round();
+    let long_px = k.width_px.max(k.height_px) as f64;
+    let fov = 2.0 * (0.5 * long_px / k.focal_px()).atan();
+    Some(texel_angle / fov * long_px)
+}
+
+/// The detector long side for matching a photo against a render of a
+/// reference with texels of `texel_rad` (great-circle angle) seen through
+/// `camera`: the size at which one reference texel at the median slant
+/// range of the frame ([`texel_photo_px`]) spans [`MATCH_PX_PER_TEXEL`]
+/// pixels, within [[`MIN_MATCH_LONG_SIDE`], `max_long_side`] and never
+/// above the image.
+pub fn matching_long_side(
+    camera: &Camera,
+    earth: &EarthModel,
+    texel_rad: f64,
+    max_long_side: u32,
+) -> u32 {
+    let k = &camera.intrinsics;
+    let long_px = k.width_px.max(k.height_px);
+    let cap = max_long_side.min(long_px).max(crate::matcher::MIN_IMAGE_PX);
+    let Some(texel_px) = texel_photo_px(camera, earth, texel_rad) else {
+        return cap;
+    };
+    let want = (MATCH_PX_PER_TEXEL * long_px as f64 / texel_px).round();
     (want.max(MIN_MATCH_LONG_SIDE as f64) as u32).min(cap)
 }
 

@@ -232,6 +232,15 @@ pub struct OrientationSection {
     /// the blind solver's rotation (its NCC over every light of the frame)
     /// rather than the fit to a few matches.
     pub strong_inliers: usize,
+    /// Blind: the camera fit to the matches sets the rotation only when one
+    /// texel of the verification's reference spans at most this many photo
+    /// pixels (at the frame's median slant range); against a coarser
+    /// reference the fit only confirms the hypothesis and the blind
+    /// solver's rotation is kept (measured on the hard synthetic scenes:
+    /// against the 4096×2048 reference, ≈ 25–70 photo px per texel, the fit
+    /// moved 10 of 12 strongly verified frames away from the truth and 2
+    /// closer).
+    pub fit_max_texel_px: f64,
     /// Blind: when no hypothesis is confirmed by the matcher, the best one
     /// is still taken (unverified, inliers 0) if its significance (NCC
     /// above the search's median in MADs) is at least this; 0 = never.
@@ -255,6 +264,7 @@ impl Default for OrientationSection {
             verify: 4,
             min_inliers: 20,
             strong_inliers: 80,
+            fit_max_texel_px: 8.0,
             accept_significance: 8.0,
             track: true,
             yaw_deg: None,
@@ -651,6 +661,13 @@ impl ExperimentConfig {
             return bad(
                 "orientation.strong_inliers",
                 format!("{} is above 100000", self.orientation.strong_inliers),
+            );
+        }
+        let t = self.orientation.fit_max_texel_px;
+        if !(t.is_finite() && (0.0..=1.0e6).contains(&t)) {
+            return bad(
+                "orientation.fit_max_texel_px",
+                format!("{t} is outside 0..=1000000"),
             );
         }
         let a = self.orientation.accept_significance;

@@ -524,6 +524,21 @@ fn orient_one(
         outlier_px: cfg.refine.outlier_px.max(SCREEN_OUTLIER_PX),
         ..cfg.refine
     };
+    // Photo px per texel of the reference a render from `model` reads
+    // (infinite when the frame sees no ground).
+    let texel_px_of = |model: &CameraModel| -> Result<f64> {
+        let cam = model.camera(
+            &view.intrinsics,
+            &ctx.earth,
+            g.position_ecef_m,
+            g.velocity_ecef_m_s,
+        );
+        let texel_rad = reference.render_texel_rad(&cam, &ctx.earth)?;
+        Ok(
+            crate::orientation::refine::texel_photo_px(&cam, &ctx.earth, texel_rad)
+                .unwrap_or(f64::INFINITY),
+        )
+    };
     let nominal = |h: &Hypothesis| -> Result<CameraModel> {
         Ok(CameraModel {
             pointing: pointing_of(ctx, &g, h.rot_cam_to_ecef, mode)?,
@@ -624,7 +639,12 @@ fn orient_one(
     // A weak verification (a few dozen matches against a coarse reference)
     // confirms the hypothesis but does not measure it better than the blind
     // solver's NCC over every light of the frame: keep the blind rotation.
-    if inliers > 0 && inliers < cfg.orientation.strong_inliers {
+    // Nor does a fit against a reference whose texels are much coarser
+    // than the photo's pixels ([orientation] fit_max_texel_px).
+    if inliers > 0
+        && (inliers < cfg.orientation.strong_inliers
+            || texel_px_of(&model)? > cfg.orientation.fit_max_texel_px)
+    {
         model = nominal(&hyps[chosen])?;
     }
     let cam = model.camera(
