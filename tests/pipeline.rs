@@ -106,6 +106,24 @@ fn synthetic_timelapse_end_to_end_meets_the_accuracy_goal() {
     let ds = gdal::Dataset::open(exp.join(format!("geo/{id}_rect.tif"))).unwrap();
     assert_eq!(ds.raster_count(), 4);
     assert_eq!(ds.spatial_ref().unwrap().auth_code().unwrap(), 4326);
+    {
+        use gdal::Metadata;
+        // A COG with overviews and the frame's metadata tags.
+        assert_eq!(ds.metadata_item("LAYOUT", "IMAGE_STRUCTURE").as_deref(), Some("COG"));
+        assert!(ds.rasterband(1).unwrap().overview_count().unwrap() >= 1);
+        let tag = |k: &str| ds.metadata_item(k, "").unwrap_or_else(|| panic!("no tag {k}"));
+        assert_eq!(tag("ISSGEO_VERSION"), env!("CARGO_PKG_VERSION"));
+        assert_eq!(tag("ISSGEO_GEOREFERENCING"), "first");
+        assert!(tag("ACQUISITION_TIME_UTC").starts_with("20"), "{}", tag("ACQUISITION_TIME_UTC"));
+        assert!(tag("TLE_EPOCH_UTC").starts_with("20"));
+        assert!(tag("FOCAL_LENGTH_MM").parse::<f64>().unwrap() > 0.0);
+        let yaw: f64 = tag("POINTING_YAW_DEG").parse().unwrap();
+        assert!((yaw + 40.0).abs() < 1.0, "yaw {yaw}");
+        assert!(tag("POINTING_YAW_SIGMA_DEG").parse::<f64>().unwrap() > 0.0);
+        assert_eq!(tag("QC_STATE"), "ok");
+        assert!(tag("QC_NCC_VIIRS").parse::<f64>().is_ok());
+        assert!(ds.metadata_item("CAMERA_MODEL", "").is_some());
+    }
     let vrt = gdal::Dataset::open(exp.join(format!("geo/{id}.vrt"))).unwrap();
     assert!(vrt.gcps().len() >= 1000);
     assert!(exp.join(format!("geo/{id}_geoloc.vrt")).exists());
@@ -114,6 +132,37 @@ fn synthetic_timelapse_end_to_end_meets_the_accuracy_goal() {
     // A rerun finds everything up to date.
     let out = ok(&["match", e], dir.path());
     assert!(out.contains("(up to date)"), "{out}");
+
+    // The products: a GeoPackage of the 3 frames, and STAC beside the COGs.
+    ok(&["report", e], dir.path());
+    let gpkg = gdal::Dataset::open(exp.join("geo/experiment.gpkg")).unwrap();
+    {
+        use gdal::vector::LayerAccess;
+        let counts: Vec<(String, u64)> =
+            gpkg.layers().map(|l| (l.name(), l.feature_count())).collect();
+        assert_eq!(counts[0], ("frames".to_string(), 3), "{counts:?}");
+        assert_eq!(counts[1], ("track".to_string(), 1), "{counts:?}");
+        assert_eq!(counts[2], ("track_points".to_string(), 3), "{counts:?}");
+        assert_eq!(counts[3].0, "gcps");
+        assert!(counts[3].1 >= 3000, "{counts:?}");
+    }
+    let collection = json(&exp.join("geo/collection.json"));
+    let items: Vec<&str> = collection["links"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|l| l["rel"] == "item")
+        .map(|l| l["href"].as_str().unwrap())
+        .collect();
+    assert!(!items.is_empty(), "{collection}");
+    for href in items {
+        let item = json(&exp.join("geo").join(href));
+        assert_eq!(item["stac_version"], "1.0.0");
+        for a in item["assets"].as_object().unwrap().values() {
+            let h = a["href"].as_str().unwrap();
+            assert!(exp.join("geo").join(h).is_file(), "{h}");
+        }
+    }
 }
 
 #[test]

@@ -2,5 +2,6 @@
 //! accepted frames ([`mosaic`]) and the camera poses as a scene for
 //! Blender ([`scene`]).
 
+pub mod gis;
 pub mod mosaic;
 pub mod scene;

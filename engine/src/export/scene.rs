@@ -296,6 +296,10 @@ mod tests {
             median_px: 0.0,
             inliers: 0,
             observations: 0,
+            sigma_yaw_deg: None,
+            sigma_pitch_deg: None,
+            sigma_roll_deg: None,
+            sigma_focal_scale: None,
         }
     }
 

@@ -3,8 +3,11 @@
 //! resolution through the native thin-plate spline, and the files GIS users
 //! open:
 //!
-//! - `<id>_rect.tif`: RGB + alpha GeoTIFF, EPSG:4326, north-up geotransform,
-//!   tiled, DEFLATE ([`write_rectified_geotiff`]);
+//! - `<id>_rect.tif`: RGB + alpha Cloud-Optimised GeoTIFF (tiled, internal
+//!   overviews, DEFLATE), EPSG:4326, north-up geotransform, with the
+//!   caller's metadata tags ([`write_rectified_geotiff`]);
+//! - `<id>_map.tif`: the same photo in another CRS and/or at another pixel
+//!   size, warped from the photo ([`map`], [`write_map_geotiff`]);
 //! - `<id>.vrt`: a VRT over the source photo with the GCPs, so that
 //!   `gdalwarp -tps` or QGIS can redo the warp ([`write_gcp_vrt`]);
 //! - `<id>_pixel_mapping.csv`: `sourceX,sourceY,mapX,mapY,geoX,geoY`
@@ -30,6 +33,7 @@
 
 pub mod checks;
 pub mod dense;
+pub mod map;
 
 pub use checks::{CheckOptions, CheckSummary, GcpCheckError, check_gcps, check_output_grid};
 
@@ -159,6 +163,16 @@ pub fn georeference(photo: &image::RgbImage, gcps: &[Gcp], opts: &GeorefOptions)
     })
 }
 
+/// What goes into a frame's GeoTIFFs beyond the pixels: metadata tags
+/// (`KEY`, value; GDAL metadata of the default domain) and creation
+/// options of GDAL's COG driver (`KEY=VALUE`, over
+/// [`crate::io::cog::DEFAULT_COG_OPTIONS`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CogOptions {
+    pub tags: Vec<(String, String)>,
+    pub creation_options: Vec<String>,
+}
+
 /// Paths of the files [`write_outputs`] wrote.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct GeorefPaths {
@@ -178,7 +192,8 @@ pub fn output_paths(dir: &Path, id: &str) -> GeorefPaths {
 
 /// Writes `<id>_rect.tif`, `<id>.vrt` (over `photo_path`, which must be the
 /// photo that was georeferenced: its size is checked) and
-/// `<id>_pixel_mapping.csv` into `dir`, each atomically.
+/// `<id>_pixel_mapping.csv` into `dir`, each atomically; the GeoTIFF has no
+/// metadata tags and the default creation options ([`write_outputs_with`]).
 pub fn write_outputs(
     dir: &Path,
     id: &str,
@@ -186,25 +201,70 @@ pub fn write_outputs(
     georef: &Georef,
     gcps: &[Gcp],
 ) -> Result<GeorefPaths> {
+    write_outputs_with(dir, id, photo_path, georef, gcps, &CogOptions::default())
+}
+
+/// [`write_outputs`] with the GeoTIFF's tags and creation options.
+pub fn write_outputs_with(
+    dir: &Path,
+    id: &str,
+    photo_path: &Path,
+    georef: &Georef,
+    gcps: &[Gcp],
+    cog: &CogOptions,
+) -> Result<GeorefPaths> {
     let paths = output_paths(dir, id);
     // The VRT first: it checks the photo, before the large GeoTIFF is made.
     write_gcp_vrt(&paths.vrt, photo_path, gcps, Some(georef.photo_size))?;
-    write_rectified_geotiff(&paths.rect_tif, georef)?;
+    write_rectified_geotiff(&paths.rect_tif, georef, cog)?;
     write_pixel_mapping_csv(&paths.pixel_mapping_csv, &georef.grid, gcps)?;
     Ok(paths)
 }
 
-/// The rectified photo as an RGB + alpha GeoTIFF (EPSG:4326, the grid's
-/// north-up geotransform, pixel-is-area, tiled, DEFLATE), atomically.
-pub fn write_rectified_geotiff(path: &Path, georef: &Georef) -> Result<()> {
+/// The path of frame `id`'s map product in `dir` (`<id>_map.tif`).
+pub fn map_path(dir: &Path, id: &str) -> PathBuf {
+    dir.join(format!("{id}_map.tif"))
+}
+
+/// The rectified photo as an RGB + alpha Cloud-Optimised GeoTIFF
+/// (EPSG:4326, the grid's north-up geotransform, pixel-is-area, tiled,
+/// internal overviews), atomically.
+pub fn write_rectified_geotiff(path: &Path, georef: &Georef, cog: &CogOptions) -> Result<()> {
     let (w, h) = georef.rgba.dimensions();
-    crate::io::write_geotiff_rgba(
+    crate::io::cog::write_cog_rgba(
         path,
-        w as usize,
-        h as usize,
-        georef.rgba.as_raw(),
-        Some(georef.grid.geotransform()),
-        Some(4326),
+        &crate::io::cog::CogFrame {
+            width: w as usize,
+            height: h as usize,
+            rgba: georef.rgba.as_raw(),
+            geotransform: georef.grid.geotransform(),
+            crs: "EPSG:4326",
+            metadata: &cog.tags,
+            options: &cog.creation_options,
+        },
+    )
+}
+
+/// The map product ([`map::warp_map`]) as a Cloud-Optimised GeoTIFF in its
+/// CRS, atomically.
+pub fn write_map_geotiff(
+    path: &Path,
+    product: &map::MapProduct,
+    spec: &map::MapSpec,
+    cog: &CogOptions,
+) -> Result<()> {
+    let (w, h) = product.rgba.dimensions();
+    crate::io::cog::write_cog_rgba(
+        path,
+        &crate::io::cog::CogFrame {
+            width: w as usize,
+            height: h as usize,
+            rgba: product.rgba.as_raw(),
+            geotransform: product.grid.geotransform(),
+            crs: &spec.crs.wkt,
+            metadata: &cog.tags,
+            options: &cog.creation_options,
+        },
     )
 }
 

@@ -148,11 +148,12 @@ fn outputs_open_in_gdal_and_the_vrt_redoes_the_warp() {
         .collect();
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
 
-    // The GeoTIFF: EPSG:4326, north-up geotransform, tiled, DEFLATE, alpha.
+    // The GeoTIFF: a COG in EPSG:4326, north-up geotransform, tiled, DEFLATE, alpha.
     let info = run(Command::new("gdalinfo").arg(&paths.rect_tif));
     for needle in [
         "ID[\"EPSG\",4326]",
-        "Block=256x256",
+        "Block=512x512",
+        "LAYOUT=COG",
         "COMPRESSION=DEFLATE",
         "ColorInterp=Alpha",
         "AREA_OR_POINT=Area",
@@ -315,4 +316,118 @@ fn comparison_png_shows_both_halves_with_markers() {
     assert!(comparison_due(0, 10) && comparison_due(20, 10) && !comparison_due(5, 10));
     assert!(!comparison_due(0, 0));
     assert!(comparison_image(&photo, &g, &gcps, 0).is_err());
+}
+
+/// Bilinear sample of a row-major band at continuous position (x, y)
+/// (pixel centres at +0.5); NaN outside or next to no-data.
+fn sample(band: &[f32], w: usize, h: usize, x: f64, y: f64) -> f64 {
+    let (u, v) = (x - 0.5, y - 0.5);
+    if !(u >= 0.0 && v >= 0.0 && u < (w - 1) as f64 && v < (h - 1) as f64) {
+        return f64::NAN;
+    }
+    let (i, j) = (u.floor() as usize, v.floor() as usize);
+    let (fu, fv) = (u - i as f64, v - j as f64);
+    let at = |i: usize, j: usize| f64::from(band[j * w + i]);
+    (1.0 - fv) * ((1.0 - fu) * at(i, j) + fu * at(i + 1, j))
+        + fv * ((1.0 - fu) * at(i, j + 1) + fu * at(i + 1, j + 1))
+}
+
+/// A frame in EPSG:3035 at 250 m (the map product) and in EPSG:4326 (the
+/// rectified frame) put the same ground on the same photo pixel: check
+/// points on the ground go through both georeferencings (their GeoTIFFs
+/// read back by GDAL, the photo's own pixel coordinates as the bands) and
+/// land within 0.25 photo px of each other.
+#[test]
+fn map_product_in_epsg3035_at_250_m_agrees_with_the_epsg4326_frame() {
+    // 640 × 426 px over southern Germany, ~265 m a pixel.
+    let cam = SyntheticCamera::new(640, 426, 10.0, 48.5, 420e3, 15.0, 30.0, 2000.0, -0.03, 0.002);
+    let gcps = cam.gcps(200, 77);
+    let photo = crate::warp::synthetic::night_lights_rgb(640, 426, 5);
+    let g = georeference(&photo, &gcps, &GeorefOptions::default()).unwrap();
+    let spec = map::MapSpec::from_config("EPSG:3035", Some(250.0)).unwrap().unwrap();
+    assert_eq!(map::MapSpec::from_config("EPSG:4326", None).unwrap(), None);
+    let product = map::warp_map(
+        &photo,
+        &g,
+        &spec,
+        Resampling::Lanczos,
+        0.125,
+        &crate::limits::Limits::default(),
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let map_tif = dir.path().join("f_map.tif");
+    let tags = CogOptions {
+        tags: vec![("ISSGEO_FRAME".into(), "f".into())],
+        creation_options: vec!["BLOCKSIZE=256".into()],
+    };
+    write_map_geotiff(&map_tif, &product, &spec, &tags).unwrap();
+    let info = crate::io::cog::cog_info(&map_tif).unwrap();
+    assert_eq!(info.layout.as_deref(), Some("COG"));
+    assert!(info.overviews >= 1, "{info:?}");
+    assert!(info.crs_wkt.contains("3035"), "{}", info.crs_wkt);
+    assert_eq!(info.geotransform, product.grid.geotransform());
+    assert_eq!((product.grid.dx, product.grid.dy), (250.0, -250.0));
+    assert!(info.metadata.contains(&"ISSGEO_FRAME=f".to_string()));
+    assert!(product.valid_pixels > 100_000, "{}", product.valid_pixels);
+
+    // The photo's pixel coordinates through both meshes, as GeoTIFFs.
+    let (cols, rows) = coordinate_bands(640, 426);
+    let m4326 = crate::warp::build_warp_mesh(&g.inverse, &g.grid, 640, 426, 0.125).unwrap();
+    let m3035 = map::map_mesh(&g.inverse, &product.grid, &spec.crs, 640, 426, 0.125).unwrap();
+    let mut read = Vec::new();
+    for (mesh, epsg, gt, name) in [
+        (&m4326, 4326, g.grid.geotransform(), "c4326.tif"),
+        (&m3035, 3035, product.grid.geotransform(), "c3035.tif"),
+    ] {
+        let c = crate::warp::resample::resample_f32(&cols, 640, 426, mesh, Resampling::Bilinear).unwrap();
+        let r = crate::warp::resample::resample_f32(&rows, 640, 426, mesh, Resampling::Bilinear).unwrap();
+        let p = dir.path().join(name);
+        crate::io::write_geotiff_f32(
+            &p,
+            mesh.width as usize,
+            mesh.height as usize,
+            &[&c.data, &r.data],
+            &["column", "row"],
+            Some(gt),
+            Some(epsg),
+        )
+        .unwrap();
+        read.push(crate::io::read_raster(&p).unwrap());
+    }
+    // Check points: the ground under 300 interior photo pixels.
+    let u = crate::warp::synthetic::uniform(600, 9);
+    let lonlat: Vec<(f64, f64)> = (0..300)
+        .filter_map(|k| cam.pixel_to_lonlat(40.0 + 560.0 * u[2 * k], 40.0 + 346.0 * u[2 * k + 1]))
+        .collect();
+    let xy = crate::io::crs::lonlat_to_crs(&spec.crs, &lonlat).unwrap();
+    let (mut worst, mut n) = (0f64, 0);
+    for (&(lon, lat), &(x, y)) in lonlat.iter().zip(&xy) {
+        let (a, b) = (&read[0], &read[1]);
+        let pa = ((lon - a.geotransform[0]) / a.geotransform[1], (lat - a.geotransform[3]) / a.geotransform[5]);
+        let pb = ((x - b.geotransform[0]) / b.geotransform[1], (y - b.geotransform[3]) / b.geotransform[5]);
+        let sa = [0, 1].map(|k| sample(&a.bands[k], a.width, a.height, pa.0, pa.1));
+        let sb = [0, 1].map(|k| sample(&b.bands[k], b.width, b.height, pb.0, pb.1));
+        if sa.iter().chain(&sb).all(|v| v.is_finite()) {
+            worst = worst.max((sa[0] - sb[0]).hypot(sa[1] - sb[1]));
+            n += 1;
+        }
+    }
+    assert!(n > 250, "{n} check points");
+    assert!(worst <= 0.25, "worst disagreement {worst:.3} photo px");
+    eprintln!("EPSG:3035 250 m vs EPSG:4326: {n} check points, worst {worst:.4} photo px");
+}
+
+#[test]
+fn bad_map_settings_are_named() {
+    for (crs, res, key) in [
+        ("EPSG:999999", None, "crs"),
+        ("nonsense", Some(250.0), "crs"),
+        ("EPSG:3035", Some(-1.0), "resolution_m"),
+        ("EPSG:3035", Some(f64::NAN), "resolution_m"),
+        ("EPSG:3035", Some(f64::INFINITY), "resolution_m"),
+    ] {
+        let e = map::MapSpec::from_config(crs, res).unwrap_err().to_string();
+        assert!(e.contains(key), "{crs} {res:?}: {e}");
+    }
 }

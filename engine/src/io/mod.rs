@@ -7,7 +7,10 @@
 //! so a crash never leaves a half-written file under the final name.
 
 pub mod atomic;
+pub mod cog;
+pub mod crs;
 pub mod dem;
+pub mod gpkg;
 pub mod mosaic;
 pub mod raster;
 pub mod refbuild;

@@ -365,8 +365,21 @@ impl GcpSection {
 pub struct GeorefSection {
     /// TPS regularisation λ (0 = interpolating, like `gdalwarp -tps`).
     pub lambda: f64,
-    /// "bilinear" or "nearest".
+    /// Resampling kernel of every rectified raster: "nearest", "bilinear",
+    /// "cubic" or "lanczos" (GDAL's names).
     pub resampling: String,
+    /// CRS of the map product `geo/<id>_map.tif` (any string GDAL/OSR
+    /// accepts: "EPSG:3035", WKT, PROJ). "EPSG:4326" with no
+    /// `resolution_m` writes no separate map product: `<id>_rect.tif` is it.
+    pub crs: String,
+    /// Pixel size of the map product, metres (for a geographic CRS: of a
+    /// latitude step, the longitude step equal in metres at the frame's
+    /// centre). Absent: the photo's median ground resolution.
+    pub resolution_m: Option<f64>,
+    /// GDAL COG driver creation options, `KEY=VALUE`, over issgeo's
+    /// (COMPRESS=DEFLATE, PREDICTOR=YES, BIGTIFF=IF_SAFER,
+    /// OVERVIEW_RESAMPLING=AVERAGE).
+    pub creation_options: Vec<String>,
     /// Largest interpolation error of the warp mesh, px.
     pub max_error_px: f64,
     /// Write a comparison PNG every N frames (0 = never).
@@ -382,6 +395,9 @@ impl Default for GeorefSection {
         GeorefSection {
             lambda: 0.0,
             resampling: "bilinear".into(),
+            crs: "EPSG:4326".into(),
+            resolution_m: None,
+            creation_options: Vec::new(),
             max_error_px: 0.125,
             compare_every: 10,
             geoloc: true,
@@ -531,14 +547,29 @@ impl ExperimentConfig {
         self.orbit
             .earth_model()
             .map_err(|e| Error::decode_at(path, "orbit.earth".to_string(), e.to_string()))?;
-        if !matches!(self.georef.resampling.as_str(), "bilinear" | "nearest") {
+        if crate::warp::Resampling::parse(&self.georef.resampling).is_none() {
             return bad(
                 "georef.resampling",
                 format!(
-                    "'{}' is neither 'bilinear' nor 'nearest'",
-                    self.georef.resampling
+                    "'{}' is not one of {}",
+                    self.georef.resampling,
+                    crate::warp::Resampling::NAMES.join(", ")
                 ),
             );
+        }
+        if let Err(e) = crate::io::crs::Crs::parse(&self.georef.crs) {
+            return bad("georef.crs", e.to_string());
+        }
+        if let Some(r) = self.georef.resolution_m {
+            if !(r.is_finite() && r > 0.0 && r <= 1.0e6) {
+                return bad(
+                    "georef.resolution_m",
+                    format!("{r} is outside (0, 1000000] m"),
+                );
+            }
+        }
+        if let Err(e) = crate::io::cog::check_cog_options(&self.georef.creation_options) {
+            return bad("georef.creation_options", e.to_string());
         }
         if !(self.georef.lambda >= 0.0 && self.georef.lambda.is_finite()) {
             return bad(
@@ -1012,7 +1043,21 @@ mod tests {
         for (text, key) in [
             ("[experiment]\nfirst = 9\nlast = 3\n", "experiment.first"),
             ("[orbit]\nearth = \"flat\"\n", "orbit.earth"),
-            ("[georef]\nresampling = \"cubic\"\n", "georef.resampling"),
+            ("[georef]\nresampling = \"bicubic\"\n", "georef.resampling"),
+            ("[georef]\ncrs = \"EPSG:999999\"\n", "georef.crs"),
+            ("[georef]\ncrs = \"no such crs\"\n", "georef.crs"),
+            ("[georef]\nresolution_m = -250.0\n", "georef.resolution_m"),
+            ("[georef]\nresolution_m = 0.0\n", "georef.resolution_m"),
+            ("[georef]\nresolution_m = nan\n", "georef.resolution_m"),
+            ("[georef]\nresolution_m = inf\n", "georef.resolution_m"),
+            (
+                "[georef]\ncreation_options = [\"NOPE=1\"]\n",
+                "georef.creation_options",
+            ),
+            (
+                "[georef]\ncreation_options = [\"COMPRESS\"]\n",
+                "georef.creation_options",
+            ),
             ("[camera]\nsensor_mm = [36.0, -1.0]\n", "camera.sensor_mm"),
             ("[orientation]\nyaw_deg = 3.0\n", "orientation.yaw_deg"),
             ("[gcp_grid.model]\ndegree = 7\n", "gcp_grid.model.degree"),

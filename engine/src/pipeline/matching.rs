@@ -187,6 +187,10 @@ fn frame_camera_record(id: &str, w: &Matched, fit: &FitReport) -> Result<FrameCa
         median_px: fit.median_px,
         inliers: fit.inlier_count,
         observations: fit.observation_count,
+        sigma_yaw_deg: Some(fit.sigmas.yaw_deg).filter(|v| v.is_finite() && *v > 0.0),
+        sigma_pitch_deg: Some(fit.sigmas.pitch_deg).filter(|v| v.is_finite() && *v > 0.0),
+        sigma_roll_deg: fit.sigmas.roll_deg.filter(|v| v.is_finite()),
+        sigma_focal_scale: fit.sigmas.focal_scale.filter(|v| v.is_finite()),
     })
 }
 

@@ -281,11 +281,8 @@ pub fn existing_reference(ctx: &Context) -> Result<PathBuf> {
 /// pass uses them).
 pub fn georef_options(cfg: &super::config::ExperimentConfig) -> crate::georef::GeorefOptions {
     crate::georef::GeorefOptions {
-        resampling: if cfg.georef.resampling == "nearest" {
-            crate::warp::Resampling::Nearest
-        } else {
-            crate::warp::Resampling::Bilinear
-        },
+        // Checked when the configuration was read.
+        resampling: crate::warp::Resampling::parse(&cfg.georef.resampling).unwrap_or_default(),
         lambda: cfg.georef.lambda,
         max_err_px: cfg.georef.max_error_px,
         limits: cfg.limits,
@@ -353,7 +350,13 @@ struct Refined {
 
 /// The refinement of one frame (see the module docs); `second` says whether
 /// it gets a second georeferencing.
-fn refine_frame(ctx: &Context, f: &Frame, photo_path: &Path, second: bool) -> Result<Refined> {
+fn refine_frame(
+    ctx: &Context,
+    f: &Frame,
+    photo_path: &Path,
+    second: bool,
+    prev: Option<&FrameStatus>,
+) -> Result<Refined> {
     let exp = &ctx.exp;
     let cfg = &exp.config;
     let id = f.id.to_string();
@@ -468,10 +471,23 @@ fn refine_frame(ctx: &Context, f: &Frame, photo_path: &Path, second: bool) -> Re
     let photo = load_photo(photo_path)?;
     let g2 = crate::georef::georeference(&photo, &gcps, &opts)?;
     let dir2 = geo2_dir(exp);
-    crate::georef::write_outputs(&dir2, &id, photo_path, &g2, &gcps)?;
     let alpha2: Vec<bool> = g2.rgba.pixels().map(|p| p.0[3] > 0).collect();
     let subset2 = crate::refine::reference_subset(&reference, &g2.grid, Some(&alpha2), 0.0, &norm)?;
     let ncc_after = crate::eval::reference_ncc(&g2.rgba, &subset2.linear)?.ncc;
+    // The tags: the earlier stages' record under this stage's metrics.
+    let mut tag_status = st.clone();
+    if let Some(p) = prev {
+        for (k, v) in &p.metrics {
+            tag_status.metrics.entry(k.clone()).or_insert(*v);
+        }
+        if p.state == FrameState::LowConfidence {
+            tag_status.state = FrameState::LowConfidence;
+            tag_status.reason = tag_status.reason.or_else(|| p.reason.clone());
+        }
+    }
+    tag_status.metrics.insert("ncc_viirs_after".into(), ncc_after);
+    tag_status.metrics.insert("georef2_gcps".into(), gcps.len() as f64);
+    super::stages::write_georef_outputs(ctx, f, &dir2, &photo, &g2, &gcps, "second", &tag_status)?;
     let before = crate::eval::overlay_png(&rgba, &subset.linear);
     let after = crate::eval::overlay_png(&g2.rgba, &subset2.linear);
     write_png(
@@ -550,7 +566,7 @@ pub fn refine(
             s.stage = "refine".into();
             s.with("skipped", 1.0)
         } else {
-            match refine_frame(ctx, f, photo, do_second) {
+            match refine_frame(ctx, f, photo, do_second, prev.as_ref()) {
                 Ok(r) => r.status,
                 Err(e) => FrameStatus {
                     state: FrameState::LowConfidence,

@@ -315,6 +315,9 @@ pub struct Products {
     /// None when no frame has a usable camera (see `notes`).
     pub scene: Option<crate::export::scene::SceneSummary>,
     pub report: Option<crate::report::ReportSummary>,
+    /// The GeoPackage and STAC JSON (`geo/experiment.gpkg`,
+    /// `geo/collection.json`, `geo/<id>_item.json`).
+    pub gis: Option<crate::export::gis::GisSummary>,
     /// Products not made, with why (nothing to make them from): ("scene"
     /// or "mosaic", the message).
     pub notes: Vec<(&'static str, String)>,
@@ -359,8 +362,9 @@ fn remove_stale(path: &Path) -> Result<()> {
 }
 
 /// The products of a timelapse from `status` (the whole timelapse's, opened
-/// for saving): `scene/scene.json`, `geo/mosaic.vrt` (and its COG) and
-/// `report/index.html`. A frame whose files one of them cannot use (a
+/// for saving): `scene/scene.json`, `geo/mosaic.vrt` (and its COG),
+/// `report/index.html`, and the GIS files (`geo/experiment.gpkg`, STAC
+/// `geo/collection.json` and `geo/<id>_item.json`, [`crate::export::gis`]). A frame whose files one of them cannot use (a
 /// camera that is not a rotation, a rectified raster GDAL cannot open, an
 /// unreadable camera or `.points` file) is left out of it and recorded
 /// `rejected` (stages "scene", "mosaic", "report") with the reason; the
@@ -430,6 +434,9 @@ pub fn write_products(
         // A third pass would only follow files changing under the run.
         if !changed || pass == 3 {
             p.rejected = rejected;
+            // Last: its collection lists the mosaic, and its QC attributes
+            // are the final status.
+            p.gis = Some(crate::export::gis::write_gis(&ctx.exp, frames, status)?);
             return Ok(p);
         }
     }

@@ -523,6 +523,16 @@ pub struct FrameCamera {
     pub median_px: f64,
     pub inliers: usize,
     pub observations: usize,
+    /// 1-σ uncertainties of the fitted pointing from the fit's covariance
+    /// (degrees; absent for a render's camera or a parameter not fitted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_yaw_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_pitch_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_roll_deg: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma_focal_scale: Option<f64>,
 }
 
 impl FrameCamera {
@@ -547,6 +557,10 @@ impl FrameCamera {
             median_px: 0.0,
             inliers: 0,
             observations: 0,
+            sigma_yaw_deg: None,
+            sigma_pitch_deg: None,
+            sigma_roll_deg: None,
+            sigma_focal_scale: None,
         }
     }
 
@@ -584,6 +598,59 @@ impl FrameCamera {
 
 fn create_dir(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
+}
+
+/// The files of one georeferencing of frame `f` into `dir`: the
+/// rectified COG, GCP VRT and pixel mapping ([`crate::georef::write_outputs_with`])
+/// with the frame's metadata tags ([`crate::export::gis::frame_tags`] of
+/// `tag_status`; `which` = "first" or "second") and `[georef]
+/// creation_options`, and the map product `<id>_map.tif` when `[georef]
+/// crs`/`resolution_m` ask for one (a stale one is removed when not).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn write_georef_outputs(
+    ctx: &Context,
+    f: &Frame,
+    dir: &Path,
+    photo: &image::RgbImage,
+    g: &crate::georef::Georef,
+    gcps: &[crate::warp::Gcp],
+    which: &str,
+    tag_status: &FrameStatus,
+) -> Result<()> {
+    let cfg = &ctx.exp.config;
+    let gc = &cfg.georef;
+    let photo_path = f
+        .photo
+        .as_ref()
+        .ok_or_else(|| Error::no_data(format!("frame {} has no photo", f.id)))?;
+    let id = f.id.to_string();
+    let cog = crate::georef::CogOptions {
+        tags: crate::export::gis::frame_tags(ctx, f, which, tag_status),
+        creation_options: gc.creation_options.clone(),
+    };
+    crate::georef::write_outputs_with(dir, &id, photo_path, g, gcps, &cog)?;
+    let map = crate::georef::map_path(dir, &id);
+    let spec = crate::georef::map::MapSpec::from_config(&gc.crs, gc.resolution_m)
+        .map_err(|e| Error::param("georef.crs", e.to_string()))?;
+    match spec {
+        Some(spec) => {
+            let opts = super::refine::georef_options(cfg);
+            let product = crate::georef::map::warp_map(
+                photo,
+                g,
+                &spec,
+                opts.resampling,
+                opts.max_err_px,
+                &cfg.limits,
+            )?;
+            crate::georef::write_map_geotiff(&map, &product, &spec, &cog)?;
+        }
+        None => match std::fs::remove_file(&map) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(Error::io(&map, e)),
+            _ => {}
+        },
+    }
+    Ok(())
 }
 
 /// First georeferencing (paper §2.7) of every usable frame from its
@@ -648,14 +715,36 @@ pub fn georef(
             let photo = load_photo_with(photo_path, &ctx.exp.config.limits)?;
             let g = crate::georef::georeference(&photo, &gcps, &opts)?;
             let id = f.id.to_string();
-            crate::georef::write_outputs(&dir, &id, photo_path, &g, &gcps)?;
-            // Quality: NCC of log-luminance against the night-lights reference.
+            // Quality: NCC of log-luminance against the night-lights
+            // reference (before the files: their tags carry it).
             let (bounds, texel) = crate::texture::grid_region(&g.grid);
             let texture = reference.texture_for_region(bounds, texel)?;
             let reference = crate::eval::reference_on_grid(&texture, &g.grid);
             let ncc = crate::eval::reference_ncc(&g.rgba, &reference)
                 .map(|r| r.ncc)
                 .unwrap_or(f64::NAN);
+            let metrics = [
+                ("gcps", gcps.len() as f64),
+                ("ncc_viirs", ncc),
+                ("gsd_m", g.stats.gsd_m),
+                ("width_px", g.grid.width as f64),
+                ("height_px", g.grid.height as f64),
+            ];
+            let tag_status = crate::export::gis::status_for_tags(
+                status.frames.get(&id),
+                "georef",
+                &metrics,
+            );
+            write_georef_outputs(
+                ctx,
+                f,
+                &dir,
+                &photo,
+                &g,
+                &gcps,
+                "first",
+                &tag_status,
+            )?;
             if crate::georef::comparison_due(index, gc.compare_every) {
                 let ov = crate::eval::overlay_png(&g.rgba, &reference);
                 let ov_path = dir.join(format!("{id}_overlay.png"));
@@ -686,12 +775,11 @@ pub fn georef(
                 )?;
                 crate::georef::dense::write_geolocation(&dir, &id, photo_path, &arrays)?;
             }
-            Ok(FrameStatus::ok("georef")
-                .with("gcps", gcps.len() as f64)
-                .with("ncc_viirs", ncc)
-                .with("gsd_m", g.stats.gsd_m)
-                .with("width_px", g.grid.width as f64)
-                .with("height_px", g.grid.height as f64))
+            let mut s = FrameStatus::ok("georef");
+            for (k, v) in metrics {
+                s = s.with(k, v);
+            }
+            Ok(s)
         })()
         .unwrap_or_else(|e| FrameStatus::rejected("georef", e.to_string()));
         // Keep the match stage's metrics next to the georef ones.

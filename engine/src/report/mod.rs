@@ -452,4 +452,4 @@ pub fn write_report(
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

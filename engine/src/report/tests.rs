@@ -5,7 +5,7 @@ use crate::pipeline::layout::FrameStatus;
 /// A small experiment folder with what the report reads: 4 frames (ok,
 /// low-confidence, missing, rejected), `.points`, cameras, one comparison
 /// PNG and a track.
-fn fixture(root: &Path) -> (Experiment, Vec<Frame>, StatusFile) {
+pub(crate) fn fixture(root: &Path) -> (Experiment, Vec<Frame>, StatusFile) {
     for d in ["raw", "gcps", "geo"] {
         std::fs::create_dir_all(root.join(d)).unwrap();
     }
@@ -53,6 +53,10 @@ fn fixture(root: &Path) -> (Experiment, Vec<Frame>, StatusFile) {
             median_px: 0.8,
             inliers: 100,
             observations: 120,
+            sigma_yaw_deg: None,
+            sigma_pitch_deg: None,
+            sigma_roll_deg: None,
+            sigma_focal_scale: None,
         };
         cam.save(&root.join("gcps").join(format!("{id}_camera.json")))
             .unwrap();

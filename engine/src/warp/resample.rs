@@ -9,9 +9,12 @@
 //! `0 ≤ sy < height` (pixel-corner convention, as GDAL); invalid pixels get
 //! alpha 0 (RGB 0) or NaN.
 //!
-//! Resampling: nearest (the pixel containing the position) or bilinear
-//! between the four nearest pixel centres, the image edge replicated for the
-//! half pixel along the border. 8-bit results are rounded to nearest.
+//! Resampling: nearest (the pixel containing the position), bilinear
+//! between the four nearest pixel centres, cubic (Keys' convolution with
+//! a = −0.5, as GDAL's "cubic", 4×4 pixels) or Lanczos (a = 3, 6×6 pixels,
+//! weights normalised to sum 1, as GDAL's "lanczos"), the image edge
+//! replicated beyond the border. 8-bit results are clamped to [0, 255] and
+//! rounded to nearest.
 //! The bilinear kernel is always 2×2: unlike gdalwarp, which widens it to
 //! antialias where output pixels are larger than source pixels (scale
 //! < 0.95), so the two differ there by that extra blur (tested side by side
@@ -27,6 +30,99 @@ pub enum Resampling {
     Nearest,
     #[default]
     Bilinear,
+    /// Keys' cubic convolution, a = −0.5 (Catmull–Rom), 4×4 pixels.
+    Cubic,
+    /// Lanczos windowed sinc, a = 3, 6×6 pixels.
+    Lanczos,
+}
+
+impl Resampling {
+    /// The names accepted by [`Resampling::parse`], GDAL's spelling.
+    pub const NAMES: [&'static str; 4] = ["nearest", "bilinear", "cubic", "lanczos"];
+
+    /// The kernel of a GDAL-style name ("nearest" or "near", "bilinear",
+    /// "cubic", "lanczos"), case-insensitive.
+    pub fn parse(name: &str) -> Option<Resampling> {
+        match name.trim().to_ascii_lowercase().as_str() {
+            "nearest" | "near" => Some(Resampling::Nearest),
+            "bilinear" => Some(Resampling::Bilinear),
+            "cubic" => Some(Resampling::Cubic),
+            "lanczos" => Some(Resampling::Lanczos),
+            _ => None,
+        }
+    }
+
+    /// GDAL's name of the kernel.
+    pub fn name(self) -> &'static str {
+        match self {
+            Resampling::Nearest => "nearest",
+            Resampling::Bilinear => "bilinear",
+            Resampling::Cubic => "cubic",
+            Resampling::Lanczos => "lanczos",
+        }
+    }
+
+    /// Half the kernel's width in pixels for the convolution kernels.
+    fn half_taps(self) -> usize {
+        match self {
+            Resampling::Lanczos => 3,
+            _ => 2,
+        }
+    }
+}
+
+/// Most taps per axis of a convolution kernel (Lanczos 3).
+const MAX_TAPS: usize = 6;
+
+/// Weight of the convolution kernel at distance `d` (pixels).
+#[inline]
+fn kernel_weight(r: Resampling, d: f64) -> f64 {
+    let x = d.abs();
+    match r {
+        Resampling::Lanczos => {
+            if x < 1e-12 {
+                1.0
+            } else if x < 3.0 {
+                let px = std::f64::consts::PI * x;
+                3.0 * px.sin() * (px / 3.0).sin() / (px * px)
+            } else {
+                0.0
+            }
+        }
+        _ => {
+            // Keys (1981), a = −0.5.
+            let a = -0.5;
+            if x < 1.0 {
+                ((a + 2.0) * x - (a + 3.0)) * x * x + 1.0
+            } else if x < 2.0 {
+                ((a * x - 5.0 * a) * x + 8.0 * a) * x - 4.0 * a
+            } else {
+                0.0
+            }
+        }
+    }
+}
+
+/// Source indices (edge replicated) and normalised weights of the
+/// convolution kernel `r` at continuous position `s ∈ [0, n)`; the first
+/// `2·half_taps` entries are used.
+#[inline]
+fn kernel_axis(s: f64, n: usize, r: Resampling) -> ([usize; MAX_TAPS], [f32; MAX_TAPS]) {
+    let half = r.half_taps() as isize;
+    // Position in pixel-centre coordinates; taps at i − half + 1 ..= i + half.
+    let c = s - 0.5;
+    let i = c.floor() as isize;
+    let t = c - i as f64;
+    let mut idx = [0usize; MAX_TAPS];
+    let mut w = [0f64; MAX_TAPS];
+    let mut sum = 0.0;
+    for k in 0..(2 * half) as usize {
+        let off = k as isize - half + 1;
+        idx[k] = (i + off).clamp(0, n as isize - 1) as usize;
+        w[k] = kernel_weight(r, t - off as f64);
+        sum += w[k];
+    }
+    (idx, w.map(|v| (v / sum) as f32))
 }
 
 /// Rows per band of the parallel rasteriser.
@@ -218,6 +314,35 @@ fn resample_u8<const C: usize>(
                 }
             }
         }),
+        Resampling::Cubic | Resampling::Lanczos => {
+            let taps = 2 * resampling.half_taps();
+            rasterize(mesh, &mut out, 4, |px, sx, sy| {
+                if inside(sx, sy, sw, sh) {
+                    let (xi, xw) = kernel_axis(sx, sw, resampling);
+                    let (yi, yw) = kernel_axis(sy, sh, resampling);
+                    let mut acc = [0f32; C];
+                    for (&y, &wy) in yi[..taps].iter().zip(&yw[..taps]) {
+                        let row = &src[y * stride..][..stride];
+                        let mut racc = [0f32; C];
+                        for (&x, &wx) in xi[..taps].iter().zip(&xw[..taps]) {
+                            let p = &row[x * C..][..C];
+                            for c in 0..C {
+                                racc[c] += wx * f32::from(p[c]);
+                            }
+                        }
+                        for c in 0..C {
+                            acc[c] += wy * racc[c];
+                        }
+                    }
+                    for c in 0..C {
+                        px[c] = (acc[c].clamp(0.0, 255.0) + 0.5) as u8;
+                    }
+                    if C == 3 {
+                        px[3] = 255;
+                    }
+                }
+            })
+        }
     }
     out
 }
@@ -309,6 +434,26 @@ pub fn resample_f32(
                 px[0] = (1.0 - fy) * top + fy * bot;
             }
         }),
+        Resampling::Cubic | Resampling::Lanczos => {
+            let taps = 2 * resampling.half_taps();
+            rasterize(mesh, &mut out, 1, |px, sx, sy| {
+                if inside(sx, sy, sw, sh) {
+                    let (xi, xw) = kernel_axis(sx, sw, resampling);
+                    let (yi, yw) = kernel_axis(sy, sh, resampling);
+                    let mut acc = 0f32;
+                    for (&y, &wy) in yi[..taps].iter().zip(&yw[..taps]) {
+                        let row = &src[y * sw..][..sw];
+                        let r: f32 = xi[..taps]
+                            .iter()
+                            .zip(&xw[..taps])
+                            .map(|(&x, &wx)| wx * row[x])
+                            .sum();
+                        acc += wy * r;
+                    }
+                    px[0] = acc;
+                }
+            })
+        }
     }
     let valid_pixels = out.iter().filter(|v| !v.is_nan()).count();
     Ok(WarpF32 {
@@ -399,7 +544,12 @@ mod tests {
             image::Rgb([x as u8 * 3, y as u8 * 5, (x * y) as u8])
         });
         let mesh = build_mesh(|x, y| [x + 5.0, y - 3.0], 50, 40, &MeshOptions::default()).unwrap();
-        for r in [Resampling::Nearest, Resampling::Bilinear] {
+        for r in [
+            Resampling::Nearest,
+            Resampling::Bilinear,
+            Resampling::Cubic,
+            Resampling::Lanczos,
+        ] {
             let out = resample_rgb(&src, &mesh, r).unwrap();
             for (x, y, p) in out.rgba.enumerate_pixels() {
                 let (sx, sy) = (x as i64 + 5, y as i64 - 3);
@@ -439,6 +589,36 @@ mod tests {
         }
         assert!(n > 1000);
         assert!(resample_f32(&ramp[1..], w, h, &mesh, Resampling::Bilinear).is_err());
+    }
+
+    #[test]
+    fn cubic_and_lanczos_reproduce_a_ramp_inside_and_parse_by_name() {
+        // Keys' cubic reproduces polynomials up to degree 2; normalised
+        // Lanczos 3 a linear ramp to a small fraction of a pixel.
+        let (w, h) = (64u32, 48u32);
+        let ramp: Vec<f32> = (0..w * h).map(|i| (i % w) as f32 + 0.5).collect();
+        let map = |x: f64, y: f64| [0.7 * x + 0.1 * y + 3.3, 0.2 * x + 0.6 * y + 1.1];
+        let mesh = build_mesh(map, 80, 70, &MeshOptions::default()).unwrap();
+        for (r, tol) in [(Resampling::Cubic, 1e-3), (Resampling::Lanczos, 0.02)] {
+            let out = resample_f32(&ramp, w, h, &mesh, r).unwrap();
+            let mut n = 0;
+            for j in 0..70 {
+                for i in 0..80 {
+                    let [sx, sy] = map(i as f64 + 0.5, j as f64 + 0.5);
+                    if sx >= 3.5 && sx <= w as f64 - 3.5 && sy >= 0.0 && sy < h as f64 {
+                        let v = f64::from(out.data[j * 80 + i]);
+                        assert!((v - sx).abs() < tol, "{r:?} ({i},{j}): {v} vs {sx}");
+                        n += 1;
+                    }
+                }
+            }
+            assert!(n > 1000);
+        }
+        for name in Resampling::NAMES {
+            assert_eq!(Resampling::parse(name).unwrap().name(), name);
+        }
+        assert_eq!(Resampling::parse("NEAR"), Some(Resampling::Nearest));
+        assert_eq!(Resampling::parse("bicubic"), None);
     }
 
     #[test]
