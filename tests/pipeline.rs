@@ -109,12 +109,22 @@ fn synthetic_timelapse_end_to_end_meets_the_accuracy_goal() {
     {
         use gdal::Metadata;
         // A COG with overviews and the frame's metadata tags.
-        assert_eq!(ds.metadata_item("LAYOUT", "IMAGE_STRUCTURE").as_deref(), Some("COG"));
+        assert_eq!(
+            ds.metadata_item("LAYOUT", "IMAGE_STRUCTURE").as_deref(),
+            Some("COG")
+        );
         assert!(ds.rasterband(1).unwrap().overview_count().unwrap() >= 1);
-        let tag = |k: &str| ds.metadata_item(k, "").unwrap_or_else(|| panic!("no tag {k}"));
+        let tag = |k: &str| {
+            ds.metadata_item(k, "")
+                .unwrap_or_else(|| panic!("no tag {k}"))
+        };
         assert_eq!(tag("ISSGEO_VERSION"), env!("CARGO_PKG_VERSION"));
         assert_eq!(tag("ISSGEO_GEOREFERENCING"), "first");
-        assert!(tag("ACQUISITION_TIME_UTC").starts_with("20"), "{}", tag("ACQUISITION_TIME_UTC"));
+        assert!(
+            tag("ACQUISITION_TIME_UTC").starts_with("20"),
+            "{}",
+            tag("ACQUISITION_TIME_UTC")
+        );
         assert!(tag("TLE_EPOCH_UTC").starts_with("20"));
         assert!(tag("FOCAL_LENGTH_MM").parse::<f64>().unwrap() > 0.0);
         let yaw: f64 = tag("POINTING_YAW_DEG").parse().unwrap();
@@ -138,8 +148,10 @@ fn synthetic_timelapse_end_to_end_meets_the_accuracy_goal() {
     let gpkg = gdal::Dataset::open(exp.join("geo/experiment.gpkg")).unwrap();
     {
         use gdal::vector::LayerAccess;
-        let counts: Vec<(String, u64)> =
-            gpkg.layers().map(|l| (l.name(), l.feature_count())).collect();
+        let counts: Vec<(String, u64)> = gpkg
+            .layers()
+            .map(|l| (l.name(), l.feature_count()))
+            .collect();
         assert_eq!(counts[0], ("frames".to_string(), 3), "{counts:?}");
         assert_eq!(counts[1], ("track".to_string(), 1), "{counts:?}");
         assert_eq!(counts[2], ("track_points".to_string(), 3), "{counts:?}");

@@ -48,7 +48,10 @@ fn num(v: f64) -> String {
 fn frame_camera(exp: &Experiment, f: &Frame) -> Option<(FrameCamera, &'static str)> {
     [
         (exp.camera_json(&f.id), "camera fit"),
-        (exp.sim_camera_json(&f.id), "render pointing (no camera fit)"),
+        (
+            exp.sim_camera_json(&f.id),
+            "render pointing (no camera fit)",
+        ),
     ]
     .into_iter()
     .find_map(|(p, what)| FrameCamera::load(&p).ok().map(|c| (c, what)))
@@ -118,14 +121,20 @@ pub fn frame_tags(
         put("FOCAL_SCALE", num(c.focal_scale));
         put("FOCAL_LENGTH_FITTED_MM", num(c.intrinsics.focal_m * 1000.0));
         let p = c.position_ecef_m;
-        put("ISS_POSITION_ECEF_M", format!("{} {} {}", num(p[0]), num(p[1]), num(p[2])));
+        put(
+            "ISS_POSITION_ECEF_M",
+            format!("{} {} {}", num(p[0]), num(p[1]), num(p[2])),
+        );
     }
     if let Some(time) = time {
         if let Ok(set) = ctx.ephemeris.closest(time) {
             put("TLE_EPOCH_UTC", rfc3339(set.epoch));
         }
     }
-    put("QC_STATE", crate::export::scene::state_name(status.state).to_string());
+    put(
+        "QC_STATE",
+        crate::export::scene::state_name(status.state).to_string(),
+    );
     put("QC_STAGE", status.stage.clone());
     if let Some(r) = &status.reason {
         put("QC_REASON", r.clone());
@@ -167,7 +176,8 @@ pub fn read_track(path: &Path) -> Result<Vec<TrackRow>> {
             continue;
         }
         let f: Vec<&str> = line.split(',').map(str::trim).collect();
-        let at = |what: &str| Error::decode_at(path, format!("line {}", n + 1), format!("bad {what}"));
+        let at =
+            |what: &str| Error::decode_at(path, format!("line {}", n + 1), format!("bad {what}"));
         let num = |i: usize, name: &str| {
             f.get(i)
                 .and_then(|s| s.parse::<f64>().ok())
@@ -298,7 +308,11 @@ fn gpkg_layers(rows: &[FrameGis], track: &[TrackRow]) -> Vec<VectorLayer> {
         ("reason".to_string(), FieldKind::Text),
         ("camera".to_string(), FieldKind::Text),
     ];
-    fields.extend(FRAME_METRICS.iter().map(|m| (m.to_string(), FieldKind::Real)));
+    fields.extend(
+        FRAME_METRICS
+            .iter()
+            .map(|m| (m.to_string(), FieldKind::Real)),
+    );
     let text = |s: Option<String>| s.map_or(Value::Null, Value::Text);
     let frames = VectorLayer {
         name: "frames".into(),
@@ -477,7 +491,9 @@ fn stac_accepted(exp: &Experiment, r: &FrameGis) -> bool {
 /// Relative href of `path` seen from `geo/` (paths inside the experiment).
 fn href(exp: &Experiment, path: &Path) -> String {
     match path.strip_prefix(&exp.root) {
-        Ok(rel) if rel.starts_with("geo") => format!("./{}", rel.strip_prefix("geo").unwrap_or(rel).display()),
+        Ok(rel) if rel.starts_with("geo") => {
+            format!("./{}", rel.strip_prefix("geo").unwrap_or(rel).display())
+        }
         Ok(rel) => format!("../{}", rel.display()),
         Err(_) => path.display().to_string(),
     }
@@ -497,7 +513,10 @@ fn proj_fields(path: &Path) -> Option<serde_json::Map<String, Json>> {
     let info = crate::io::cog::cog_info(path).ok()?;
     let mut m = serde_json::Map::new();
     let crs = crate::io::crs::Crs::parse(&info.crs_wkt).ok()?;
-    m.insert("proj:epsg".into(), crs.epsg.map_or(Json::Null, |c| json!(c)));
+    m.insert(
+        "proj:epsg".into(),
+        crs.epsg.map_or(Json::Null, |c| json!(c)),
+    );
     if crs.epsg.is_none() {
         if let Ok(pj) = serde_json::from_str::<Json>(&crs.projjson) {
             m.insert("proj:projjson".into(), pj);
@@ -505,7 +524,10 @@ fn proj_fields(path: &Path) -> Option<serde_json::Map<String, Json>> {
     }
     m.insert("proj:shape".into(), json!([info.height, info.width]));
     let g = info.geotransform;
-    m.insert("proj:transform".into(), json!([g[1], g[2], g[0], g[4], g[5], g[3]]));
+    m.insert(
+        "proj:transform".into(),
+        json!([g[1], g[2], g[0], g[4], g[5], g[3]]),
+    );
     Some(m)
 }
 
@@ -525,9 +547,10 @@ fn remove_if_present(path: &Path) -> Result<()> {
 
 /// The collection's ID: the experiment folder's name.
 fn collection_id(exp: &Experiment) -> String {
-    exp.root
-        .file_name()
-        .map_or_else(|| "issgeo".to_string(), |n| n.to_string_lossy().into_owned())
+    exp.root.file_name().map_or_else(
+        || "issgeo".to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
 }
 
 /// A STAC Item per accepted frame with a footprint and a rectified COG
@@ -560,7 +583,12 @@ fn write_stac(exp: &Experiment, rows: &[FrameGis]) -> Result<(Option<PathBuf>, V
             s = s.min(p.1);
             n = n.max(p.1);
         }
-        bbox = [bbox[0].min(w), bbox[1].min(s), bbox[2].max(e), bbox[3].max(n)];
+        bbox = [
+            bbox[0].min(w),
+            bbox[1].min(s),
+            bbox[2].max(e),
+            bbox[3].max(n),
+        ];
         t0 = Some(t0.map_or(time, |t: DateTime<Utc>| t.min(time)));
         t1 = Some(t1.map_or(time, |t: DateTime<Utc>| t.max(time)));
         let st = r.status.as_ref();
@@ -570,7 +598,10 @@ fn write_stac(exp: &Experiment, rows: &[FrameGis]) -> Result<(Option<PathBuf>, V
         if let Some(m) = &r.camera_model {
             props.insert("instruments".into(), json!([m]));
         }
-        if let Some(g) = st.and_then(|s| s.metrics.get("gsd_m")).filter(|g| g.is_finite()) {
+        if let Some(g) = st
+            .and_then(|s| s.metrics.get("gsd_m"))
+            .filter(|g| g.is_finite())
+        {
             props.insert("gsd".into(), json!(g));
         }
         if let Some(pf) = proj_fields(&rect) {
@@ -597,15 +628,57 @@ fn write_stac(exp: &Experiment, rows: &[FrameGis]) -> Result<(Option<PathBuf>, V
         let mut assets = serde_json::Map::new();
         assets.insert(
             "rect".into(),
-            asset(exp, &rect, COG_MEDIA_TYPE, &["data"], "rectified frame, first georeferencing (EPSG:4326)"),
+            asset(
+                exp,
+                &rect,
+                COG_MEDIA_TYPE,
+                &["data"],
+                "rectified frame, first georeferencing (EPSG:4326)",
+            ),
         );
         let candidates = [
-            ("map", crate::georef::map_path(&exp.geo_dir(), &r.id), COG_MEDIA_TYPE, "data", "map product ([georef] crs, resolution_m), first georeferencing"),
-            ("rect_refined", geo2.join(format!("{}_rect.tif", r.id)), COG_MEDIA_TYPE, "data", "rectified frame, second georeferencing after the VIIRS refinement (EPSG:4326)"),
-            ("map_refined", crate::georef::map_path(&geo2, &r.id), COG_MEDIA_TYPE, "data", "map product, second georeferencing"),
-            ("gcp_vrt", exp.geo_dir().join(format!("{}.vrt", r.id)), "application/xml", "metadata", "GDAL VRT over the photo with the GCPs (gdalwarp -tps)"),
-            ("gcps", exp.points(&r.fid), "text/csv", "metadata", "QGIS .points GCPs with leave-one-out residuals"),
-            ("overview", exp.geo_dir().join(format!("{}_compare.png", r.id)), "image/png", "overview", "photo with its GCPs beside the rectified frame"),
+            (
+                "map",
+                crate::georef::map_path(&exp.geo_dir(), &r.id),
+                COG_MEDIA_TYPE,
+                "data",
+                "map product ([georef] crs, resolution_m), first georeferencing",
+            ),
+            (
+                "rect_refined",
+                geo2.join(format!("{}_rect.tif", r.id)),
+                COG_MEDIA_TYPE,
+                "data",
+                "rectified frame, second georeferencing after the VIIRS refinement (EPSG:4326)",
+            ),
+            (
+                "map_refined",
+                crate::georef::map_path(&geo2, &r.id),
+                COG_MEDIA_TYPE,
+                "data",
+                "map product, second georeferencing",
+            ),
+            (
+                "gcp_vrt",
+                exp.geo_dir().join(format!("{}.vrt", r.id)),
+                "application/xml",
+                "metadata",
+                "GDAL VRT over the photo with the GCPs (gdalwarp -tps)",
+            ),
+            (
+                "gcps",
+                exp.points(&r.fid),
+                "text/csv",
+                "metadata",
+                "QGIS .points GCPs with leave-one-out residuals",
+            ),
+            (
+                "overview",
+                exp.geo_dir().join(format!("{}_compare.png", r.id)),
+                "image/png",
+                "overview",
+                "photo with its GCPs beside the rectified frame",
+            ),
         ];
         for (key, p, media, role, title) in candidates {
             if p.is_file() {
@@ -639,16 +712,40 @@ fn write_stac(exp: &Experiment, rows: &[FrameGis]) -> Result<(Option<PathBuf>, V
         remove_if_present(&cpath)?;
         return Ok((None, items));
     };
-    let mut links = vec![json!({"rel": "root", "href": "./collection.json", "type": "application/json"})];
+    let mut links =
+        vec![json!({"rel": "root", "href": "./collection.json", "type": "application/json"})];
     for p in &items {
-        let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        links.push(json!({"rel": "item", "href": format!("./{name}"), "type": "application/geo+json"}));
+        let name = p
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        links.push(
+            json!({"rel": "item", "href": format!("./{name}"), "type": "application/geo+json"}),
+        );
     }
     let mut assets = serde_json::Map::new();
     for (key, p, media, role, title) in [
-        ("geopackage", gpkg_path(exp), "application/geopackage+sqlite3", "metadata", "footprints, ground track and GCPs"),
-        ("mosaic", exp.geo_dir().join("mosaic_cog.tif"), COG_MEDIA_TYPE, "data", "mosaic of the accepted frames"),
-        ("mosaic_vrt", exp.geo_dir().join("mosaic.vrt"), "application/xml", "data", "GDAL VRT mosaic of the accepted frames"),
+        (
+            "geopackage",
+            gpkg_path(exp),
+            "application/geopackage+sqlite3",
+            "metadata",
+            "footprints, ground track and GCPs",
+        ),
+        (
+            "mosaic",
+            exp.geo_dir().join("mosaic_cog.tif"),
+            COG_MEDIA_TYPE,
+            "data",
+            "mosaic of the accepted frames",
+        ),
+        (
+            "mosaic_vrt",
+            exp.geo_dir().join("mosaic.vrt"),
+            "application/xml",
+            "data",
+            "GDAL VRT mosaic of the accepted frames",
+        ),
     ] {
         if p.is_file() {
             assets.insert(key.into(), asset(exp, &p, media, &[role], title));
@@ -680,9 +777,7 @@ pub fn status_for_tags(
     stage: &str,
     extra: &[(&str, f64)],
 ) -> FrameStatus {
-    let mut s = previous
-        .cloned()
-        .unwrap_or_else(|| FrameStatus::ok(stage));
+    let mut s = previous.cloned().unwrap_or_else(|| FrameStatus::ok(stage));
     s.stage = stage.to_string();
     for (k, v) in extra {
         s.metrics.insert((*k).to_string(), *v);
@@ -716,7 +811,11 @@ mod tests {
             )
             .unwrap();
         }
-        std::fs::write(exp.geo_dir().join("ISS999-E-000001_map.tif"), b"not checked here").unwrap();
+        std::fs::write(
+            exp.geo_dir().join("ISS999-E-000001_map.tif"),
+            b"not checked here",
+        )
+        .unwrap();
         (exp, frames, status)
     }
 
@@ -771,7 +870,8 @@ mod tests {
         // STAC: only the ok frame is accepted (mosaic_low_confidence = false).
         assert_eq!(s.items, vec![item_path(&exp, "ISS999-E-000001")]);
         let geo = exp.geo_dir();
-        let item: Json = serde_json::from_str(&std::fs::read_to_string(&s.items[0]).unwrap()).unwrap();
+        let item: Json =
+            serde_json::from_str(&std::fs::read_to_string(&s.items[0]).unwrap()).unwrap();
         assert_eq!(item["type"], "Feature");
         assert_eq!(item["stac_version"], "1.0.0");
         assert_eq!(item["properties"]["datetime"], "2022-03-01T02:00:02Z");
@@ -781,7 +881,10 @@ mod tests {
         assert_eq!(item["assets"]["rect"]["type"], COG_MEDIA_TYPE);
         assert_eq!(item["assets"]["rect"]["roles"], json!(["data"]));
         assert!(item["assets"]["map"].is_object());
-        assert_eq!(item["assets"]["gcps"]["href"], "../gcps/ISS999-E-000001.points");
+        assert_eq!(
+            item["assets"]["gcps"]["href"],
+            "../gcps/ISS999-E-000001.points"
+        );
         // bbox = the footprint's: GCPs at lon 2.6..3.6, lat 48..48.75.
         let bbox: Vec<f64> = serde_json::from_value(item["bbox"].clone()).unwrap();
         for (got, want) in bbox.iter().zip([2.6, 48.0, 3.6, 48.75]) {
@@ -790,9 +893,13 @@ mod tests {
         let ring = item["geometry"]["coordinates"][0].as_array().unwrap();
         assert_eq!(ring.first(), ring.last(), "closed ring");
         let collection: Json =
-            serde_json::from_str(&std::fs::read_to_string(s.collection.as_ref().unwrap()).unwrap()).unwrap();
+            serde_json::from_str(&std::fs::read_to_string(s.collection.as_ref().unwrap()).unwrap())
+                .unwrap();
         assert_eq!(collection["type"], "Collection");
-        assert_eq!(collection["extent"]["temporal"]["interval"][0][0], "2022-03-01T02:00:02Z");
+        assert_eq!(
+            collection["extent"]["temporal"]["interval"][0][0],
+            "2022-03-01T02:00:02Z"
+        );
         for doc in [&item, &collection] {
             for h in hrefs(doc) {
                 assert!(!h.starts_with('/'), "relative: {h}");
@@ -825,10 +932,16 @@ mod tests {
         let p = dir.path().join("track.csv");
         std::fs::write(
             &p,
-            format!("{}\n2022-03-01T02:00:00Z,48,oops,420,0,0,0\n", crate::orbit::track::TRACK_CSV_HEADER),
+            format!(
+                "{}\n2022-03-01T02:00:00Z,48,oops,420,0,0,0\n",
+                crate::orbit::track::TRACK_CSV_HEADER
+            ),
         )
         .unwrap();
         let e = read_track(&p).unwrap_err().to_string();
-        assert!(e.contains("track.csv") && e.contains("line 2") && e.contains("lon_deg"), "{e}");
+        assert!(
+            e.contains("track.csv") && e.contains("line 2") && e.contains("lon_deg"),
+            "{e}"
+        );
     }
 }

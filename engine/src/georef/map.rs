@@ -233,7 +233,11 @@ pub fn warp_map(
     limits: &crate::limits::Limits,
 ) -> Result<MapProduct> {
     let grid = map_grid(&georef.grid, georef.stats.gsd_m, spec)?;
-    limits.check_output("the map product", u64::from(grid.width), u64::from(grid.height))?;
+    limits.check_output(
+        "the map product",
+        u64::from(grid.width),
+        u64::from(grid.height),
+    )?;
     let mesh = map_mesh(
         &georef.inverse,
         &grid,

@@ -340,11 +340,15 @@ fn sample(band: &[f32], w: usize, h: usize, x: f64, y: f64) -> f64 {
 #[test]
 fn map_product_in_epsg3035_at_250_m_agrees_with_the_epsg4326_frame() {
     // 640 × 426 px over southern Germany, ~265 m a pixel.
-    let cam = SyntheticCamera::new(640, 426, 10.0, 48.5, 420e3, 15.0, 30.0, 2000.0, -0.03, 0.002);
+    let cam = SyntheticCamera::new(
+        640, 426, 10.0, 48.5, 420e3, 15.0, 30.0, 2000.0, -0.03, 0.002,
+    );
     let gcps = cam.gcps(200, 77);
     let photo = crate::warp::synthetic::night_lights_rgb(640, 426, 5);
     let g = georeference(&photo, &gcps, &GeorefOptions::default()).unwrap();
-    let spec = map::MapSpec::from_config("EPSG:3035", Some(250.0)).unwrap().unwrap();
+    let spec = map::MapSpec::from_config("EPSG:3035", Some(250.0))
+        .unwrap()
+        .unwrap();
     assert_eq!(map::MapSpec::from_config("EPSG:4326", None).unwrap(), None);
     let product = map::warp_map(
         &photo,
@@ -380,8 +384,10 @@ fn map_product_in_epsg3035_at_250_m_agrees_with_the_epsg4326_frame() {
         (&m4326, 4326, g.grid.geotransform(), "c4326.tif"),
         (&m3035, 3035, product.grid.geotransform(), "c3035.tif"),
     ] {
-        let c = crate::warp::resample::resample_f32(&cols, 640, 426, mesh, Resampling::Bilinear).unwrap();
-        let r = crate::warp::resample::resample_f32(&rows, 640, 426, mesh, Resampling::Bilinear).unwrap();
+        let c = crate::warp::resample::resample_f32(&cols, 640, 426, mesh, Resampling::Bilinear)
+            .unwrap();
+        let r = crate::warp::resample::resample_f32(&rows, 640, 426, mesh, Resampling::Bilinear)
+            .unwrap();
         let p = dir.path().join(name);
         crate::io::write_geotiff_f32(
             &p,
@@ -404,8 +410,14 @@ fn map_product_in_epsg3035_at_250_m_agrees_with_the_epsg4326_frame() {
     let (mut worst, mut n) = (0f64, 0);
     for (&(lon, lat), &(x, y)) in lonlat.iter().zip(&xy) {
         let (a, b) = (&read[0], &read[1]);
-        let pa = ((lon - a.geotransform[0]) / a.geotransform[1], (lat - a.geotransform[3]) / a.geotransform[5]);
-        let pb = ((x - b.geotransform[0]) / b.geotransform[1], (y - b.geotransform[3]) / b.geotransform[5]);
+        let pa = (
+            (lon - a.geotransform[0]) / a.geotransform[1],
+            (lat - a.geotransform[3]) / a.geotransform[5],
+        );
+        let pb = (
+            (x - b.geotransform[0]) / b.geotransform[1],
+            (y - b.geotransform[3]) / b.geotransform[5],
+        );
         let sa = [0, 1].map(|k| sample(&a.bands[k], a.width, a.height, pa.0, pa.1));
         let sb = [0, 1].map(|k| sample(&b.bands[k], b.width, b.height, pb.0, pb.1));
         if sa.iter().chain(&sb).all(|v| v.is_finite()) {

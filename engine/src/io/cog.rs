@@ -49,8 +49,10 @@ pub struct CogFrame<'a> {
 fn split_option(o: &str) -> Option<(String, &str)> {
     let (k, v) = o.split_once('=')?;
     let k = k.trim();
-    (!k.is_empty() && !v.trim().is_empty() && k.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
-        .then(|| (k.to_ascii_uppercase(), v.trim()))
+    (!k.is_empty()
+        && !v.trim().is_empty()
+        && k.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
+    .then(|| (k.to_ascii_uppercase(), v.trim()))
 }
 
 /// The option names GDAL's COG driver declares.
@@ -133,7 +135,8 @@ pub fn write_cog_rgba(path: &Path, frame: &CogFrame) -> Result<()> {
         let srs = SpatialRef::from_definition(frame.crs).map_err(|e| gdal_err(path, e))?;
         ds.set_spatial_ref(&srs).map_err(|e| gdal_err(path, e))?;
         for (k, v) in frame.metadata {
-            ds.set_metadata_item(k, v, "").map_err(|e| gdal_err(path, e))?;
+            ds.set_metadata_item(k, v, "")
+                .map_err(|e| gdal_err(path, e))?;
         }
         let interp = [
             ColorInterpretation::RedBand,
@@ -281,10 +284,21 @@ mod tests {
         assert_eq!(i.block, (256, 256));
         // 1300 → 650 → 325 → 163 (< 256): three overview levels.
         assert_eq!(i.overviews, 3);
-        assert!(i.metadata.contains(&"ISSGEO_VERSION=9.9.9".to_string()), "{:?}", i.metadata);
+        assert!(
+            i.metadata.contains(&"ISSGEO_VERSION=9.9.9".to_string()),
+            "{:?}",
+            i.metadata
+        );
         let (ifds, data) = ifd_layout(&std::fs::read(&p).unwrap());
-        assert_eq!(ifds.len(), 4, "full resolution + 3 overviews (alpha is a band)");
-        assert!(ifds.iter().all(|&o| o < data), "IFDs {ifds:?} before data at {data}");
+        assert_eq!(
+            ifds.len(),
+            4,
+            "full resolution + 3 overviews (alpha is a band)"
+        );
+        assert!(
+            ifds.iter().all(|&o| o < data),
+            "IFDs {ifds:?} before data at {data}"
+        );
         // Pixels unchanged.
         let r = crate::io::read_raster(&p).unwrap();
         for c in 0..4 {
@@ -292,7 +306,10 @@ mod tests {
         }
         // The TIFF tag is a real tag: libtiff's Software.
         let ds = gdal::Dataset::open(&p).unwrap();
-        assert_eq!(ds.metadata_item("TIFFTAG_SOFTWARE", "").as_deref(), Some("issgeo 9.9.9"));
+        assert_eq!(
+            ds.metadata_item("TIFFTAG_SOFTWARE", "").as_deref(),
+            Some("issgeo 9.9.9")
+        );
         // No temporary left behind.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
     }
@@ -301,8 +318,13 @@ mod tests {
     fn creation_options_are_checked_by_name() {
         assert!(check_cog_options(&["COMPRESS=LZW".into(), "BLOCKSIZE=1024".into()]).is_ok());
         for bad in ["COMPRESS", "=LZW", "NOPE=1", "TILED=YES"] {
-            let e = check_cog_options(&[bad.to_string()]).unwrap_err().to_string();
-            assert!(e.contains("creation_options") && e.contains(bad), "{bad}: {e}");
+            let e = check_cog_options(&[bad.to_string()])
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("creation_options") && e.contains(bad),
+                "{bad}: {e}"
+            );
         }
     }
 }

@@ -90,7 +90,12 @@ impl Crs {
     }
 }
 
-fn transform(from: &SpatialRef, to: &SpatialRef, pts: &[(f64, f64)], what: &str) -> Result<Vec<(f64, f64)>> {
+fn transform(
+    from: &SpatialRef,
+    to: &SpatialRef,
+    pts: &[(f64, f64)],
+    what: &str,
+) -> Result<Vec<(f64, f64)>> {
     let ct = CoordTransform::new(from, to)
         .map_err(|e| Error::param("crs", format!("no transformation {what}: {e}")))?;
     let mut x: Vec<f64> = pts.iter().map(|p| p.0).collect();
@@ -114,7 +119,12 @@ fn wgs84() -> Result<SpatialRef> {
 /// (longitude, latitude) degrees on WGS84 → (x, y) in `crs`.
 pub fn lonlat_to_crs(crs: &Crs, lonlat_deg: &[(f64, f64)]) -> Result<Vec<(f64, f64)>> {
     let to = srs(&crs.wkt)?;
-    transform(&wgs84()?, &to, lonlat_deg, &format!("to {}", crs.definition))
+    transform(
+        &wgs84()?,
+        &to,
+        lonlat_deg,
+        &format!("to {}", crs.definition),
+    )
 }
 
 /// (x, y) in `crs` → (longitude, latitude) degrees on WGS84.
@@ -139,7 +149,10 @@ mod tests {
         assert!((xy[0].1 - 3_210_000.0).abs() < 1e-3, "{xy:?}");
         let back = crs_to_lonlat(&c, &xy).unwrap();
         // PROJ inverts the ellipsoidal LAEA by a series: ~1e-8° (1 mm).
-        assert!((back[1].0 - 2.35).abs() < 1e-7 && (back[1].1 - 48.85).abs() < 1e-7, "{back:?}");
+        assert!(
+            (back[1].0 - 2.35).abs() < 1e-7 && (back[1].1 - 48.85).abs() < 1e-7,
+            "{back:?}"
+        );
         let g = Crs::parse("EPSG:4326").unwrap();
         assert!(g.geographic && g.is_wgs84_lonlat());
         assert!((g.unit - 1f64.to_radians()).abs() < 1e-12);

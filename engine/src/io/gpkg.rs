@@ -11,7 +11,9 @@ use std::path::Path;
 
 use chrono::{DateTime, Utc};
 use gdal::spatial_ref::{AxisMappingStrategy, SpatialRef};
-use gdal::vector::{Feature, Geometry, LayerAccess, LayerOptions, OGRFieldType, OGRwkbGeometryType};
+use gdal::vector::{
+    Feature, Geometry, LayerAccess, LayerOptions, OGRFieldType, OGRwkbGeometryType,
+};
 use gdal::{Dataset, DriverManager};
 
 use super::raster::{gdal_err, open_dataset};
@@ -236,13 +238,26 @@ mod tests {
                 ("track_points".to_string(), "POINT".to_string(), 3)
             ]
         );
-        assert_eq!(field_text(&p, "frames", "ncc").unwrap(), vec![String::new()]);
-        assert_eq!(field_text(&p, "frames", "gcps").unwrap(), vec!["12".to_string()]);
+        assert_eq!(
+            field_text(&p, "frames", "ncc").unwrap(),
+            vec![String::new()]
+        );
+        assert_eq!(
+            field_text(&p, "frames", "gcps").unwrap(),
+            vec!["12".to_string()]
+        );
         let first = std::fs::read(&p).unwrap();
         std::thread::sleep(std::time::Duration::from_millis(1100));
         write_gpkg(&p, &layers(), t).unwrap();
-        assert!(first == std::fs::read(&p).unwrap(), "same inputs, same bytes");
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary left");
+        assert!(
+            first == std::fs::read(&p).unwrap(),
+            "same inputs, same bytes"
+        );
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            1,
+            "no temporary left"
+        );
         // A feature with the wrong number of values writes nothing.
         let mut bad = layers();
         bad[1].features[0].1.clear();

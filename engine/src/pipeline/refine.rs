@@ -485,8 +485,12 @@ fn refine_frame(
             tag_status.reason = tag_status.reason.or_else(|| p.reason.clone());
         }
     }
-    tag_status.metrics.insert("ncc_viirs_after".into(), ncc_after);
-    tag_status.metrics.insert("georef2_gcps".into(), gcps.len() as f64);
+    tag_status
+        .metrics
+        .insert("ncc_viirs_after".into(), ncc_after);
+    tag_status
+        .metrics
+        .insert("georef2_gcps".into(), gcps.len() as f64);
     super::stages::write_georef_outputs(ctx, f, &dir2, &photo, &g2, &gcps, "second", &tag_status)?;
     let before = crate::eval::overlay_png(&rgba, &subset.linear);
     let after = crate::eval::overlay_png(&g2.rgba, &subset2.linear);

@@ -730,21 +730,9 @@ pub fn georef(
                 ("width_px", g.grid.width as f64),
                 ("height_px", g.grid.height as f64),
             ];
-            let tag_status = crate::export::gis::status_for_tags(
-                status.frames.get(&id),
-                "georef",
-                &metrics,
-            );
-            write_georef_outputs(
-                ctx,
-                f,
-                &dir,
-                &photo,
-                &g,
-                &gcps,
-                "first",
-                &tag_status,
-            )?;
+            let tag_status =
+                crate::export::gis::status_for_tags(status.frames.get(&id), "georef", &metrics);
+            write_georef_outputs(ctx, f, &dir, &photo, &g, &gcps, "first", &tag_status)?;
             if crate::georef::comparison_due(index, gc.compare_every) {
                 let ov = crate::eval::overlay_png(&g.rgba, &reference);
                 let ov_path = dir.join(format!("{id}_overlay.png"));
