@@ -161,7 +161,18 @@ pub unsafe extern "C" fn issgeo_georef_write(
             ..Default::default()
         };
         let r = engine::georef::georeference(&img, &list, &opts)?;
-        engine::georef::write_rectified_geotiff(&out, &r)?;
+        // A Cloud-Optimised GeoTIFF that says which library made it.
+        let cog = engine::georef::CogOptions {
+            tags: vec![
+                (
+                    "TIFFTAG_SOFTWARE".into(),
+                    format!("issgeo {}", engine::export::gis::VERSION),
+                ),
+                ("ISSGEO_VERSION".into(), engine::export::gis::VERSION.into()),
+            ],
+            creation_options: Vec::new(),
+        };
+        engine::georef::write_rectified_geotiff(&out, &r, &cog)?;
         Ok(())
     })
 }
