@@ -141,7 +141,7 @@ pub fn frame_tags(
     }
     for (k, v) in &status.metrics {
         if k != "skipped" {
-            put(&format!("QC_{}", k.to_ascii_uppercase()), num(*v));
+            put(&format!("QC_{}", k.strip_prefix("qc_").unwrap_or(k).to_ascii_uppercase()), num(*v));
         }
     }
     t
