@@ -141,7 +141,13 @@ pub fn frame_tags(
     }
     for (k, v) in &status.metrics {
         if k != "skipped" {
-            put(&format!("QC_{}", k.strip_prefix("qc_").unwrap_or(k).to_ascii_uppercase()), num(*v));
+            put(
+                &format!(
+                    "QC_{}",
+                    k.strip_prefix("qc_").unwrap_or(k).to_ascii_uppercase()
+                ),
+                num(*v),
+            );
         }
     }
     t
@@ -442,6 +448,8 @@ pub struct GisSummary {
     pub gpkg_counts: [usize; 4],
     pub collection: Option<PathBuf>,
     pub items: Vec<PathBuf>,
+    /// What could not be put in (an unreadable `track.csv`), naming the file.
+    pub notes: Vec<String>,
 }
 
 /// Write the GeoPackage ([`write_geopackage`]) and the STAC JSON
@@ -457,8 +465,14 @@ pub fn write_gis(exp: &Experiment, frames: &[Frame], status: &StatusFile) -> Res
 
 fn write_geopackage(exp: &Experiment, rows: &[FrameGis]) -> Result<GisSummary> {
     let track_path = exp.track_csv();
+    let mut notes = Vec::new();
+    // As the report: a track that cannot be read leaves the track layers
+    // empty, with a note naming the file and line.
     let track = if track_path.exists() {
-        read_track(&track_path)?
+        read_track(&track_path).unwrap_or_else(|e| {
+            notes.push(format!("no ground track in the GeoPackage: {e}"));
+            Vec::new()
+        })
     } else {
         Vec::new()
     };
@@ -476,6 +490,7 @@ fn write_geopackage(exp: &Experiment, rows: &[FrameGis]) -> Result<GisSummary> {
     Ok(GisSummary {
         gpkg: Some(path),
         gpkg_counts: counts,
+        notes,
         ..Default::default()
     })
 }
@@ -917,6 +932,16 @@ mod tests {
             .map(|p| std::fs::read(p).unwrap())
             .collect();
         assert!(before == after);
+        // A track that cannot be read: empty track layers and a note.
+        let track = std::fs::read_to_string(exp.track_csv()).unwrap();
+        std::fs::write(exp.track_csv(), track.replace(",420.0,", ",oops,")).unwrap();
+        let bad = write_gis(&exp, &frames, &status).unwrap();
+        assert_eq!(bad.gpkg_counts, [3, 0, 0, 60]);
+        assert!(
+            bad.notes[0].contains("track.csv") && bad.notes[0].contains("alt_km"),
+            "{:?}",
+            bad.notes
+        );
         // A frame no longer accepted loses its item; none left: no collection.
         let mut none = status.clone();
         none.frames.get_mut("ISS999-E-000001").unwrap().state = FrameState::Rejected;

@@ -436,7 +436,9 @@ pub fn write_products(
             p.rejected = rejected;
             // Last: its collection lists the mosaic, and its QC attributes
             // are the final status.
-            p.gis = Some(crate::export::gis::write_gis(&ctx.exp, frames, status)?);
+            let gis = crate::export::gis::write_gis(&ctx.exp, frames, status)?;
+            p.notes.extend(gis.notes.iter().map(|n| ("gis", n.clone())));
+            p.gis = Some(gis);
             return Ok(p);
         }
     }
