@@ -25,7 +25,7 @@ use serde_json::{Value as Json, json};
 
 use crate::io::gpkg::{FieldKind, GeometryKind, Value, VectorLayer};
 use crate::pipeline::context::Context;
-use crate::pipeline::layout::{Experiment, Frame, FrameState, FrameStatus, StatusFile};
+use crate::pipeline::layout::{Experiment, Frame, FrameStatus, StatusFile};
 use crate::pipeline::stages::FrameCamera;
 use crate::{Error, Result};
 
@@ -497,10 +497,9 @@ fn write_geopackage(exp: &Experiment, rows: &[FrameGis]) -> Result<GisSummary> {
 
 /// Accepted for the STAC catalogue: as the mosaic ([`super::mosaic::accepted`]).
 fn stac_accepted(exp: &Experiment, r: &FrameGis) -> bool {
-    r.status.as_ref().is_some_and(|s| {
-        super::mosaic::accepted(s.state, exp.config.export.mosaic_low_confidence)
-            && !matches!(s.state, FrameState::Rejected | FrameState::Missing)
-    })
+    r.status
+        .as_ref()
+        .is_some_and(|s| super::mosaic::accepted(s.state, exp.config.export.mosaic_low_confidence))
 }
 
 /// Relative href of `path` seen from `geo/` (paths inside the experiment).
@@ -944,7 +943,8 @@ mod tests {
         );
         // A frame no longer accepted loses its item; none left: no collection.
         let mut none = status.clone();
-        none.frames.get_mut("ISS999-E-000001").unwrap().state = FrameState::Rejected;
+        none.frames.get_mut("ISS999-E-000001").unwrap().state =
+            crate::pipeline::layout::FrameState::Rejected;
         let s = write_gis(&exp, &frames, &none).unwrap();
         assert!(s.items.is_empty() && s.collection.is_none());
         assert!(!item_path(&exp, "ISS999-E-000001").exists());
