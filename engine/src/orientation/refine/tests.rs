@@ -438,3 +438,83 @@ fn ground_observations_scale_filter_and_skip_the_sky() {
     let inl = ground_observations(&cam, &earth, None, &matches, (1.0, 1.0), true);
     assert_eq!(inl.len(), 1);
 }
+
+/// A camera 400 km above (lat 40°, lon −90°), 1600 × 1066 px on a full-frame
+/// sensor with a `focal_mm` lens, `pitch_deg` off nadir towards north.
+fn scale_camera(focal_mm: f64, pitch_deg: f64) -> Camera {
+    let earth = EarthModel::Wgs84;
+    let pos = earth.to_ecef(Geodetic {
+        lat_rad: 40f64.to_radians(),
+        lon_rad: (-90f64).to_radians(),
+        height_m: 400e3,
+    });
+    let vel = DVec3::Z.cross(pos).normalize() * 7660.0;
+    let k = Intrinsics {
+        width_px: 1600,
+        height_px: 1066,
+        focal_m: focal_mm * 1e-3,
+        sensor_width_m: 0.0359,
+        sensor_height_m: 0.0239,
+        k1: 0.0,
+    };
+    Camera::place(
+        k,
+        &earth,
+        pos,
+        vel,
+        &Pointing::from_degrees(0.0, pitch_deg, 0.0, OrientationMode::North),
+    )
+}
+
+#[test]
+fn texel_photo_px_matches_the_nadir_geometry_and_scales_with_texel_and_focal() {
+    let earth = EarthModel::Wgs84;
+    // 0.05° texels ≈ 5.6 km on the ground; at nadir from 400 km with a
+    // 50 mm lens (1600 px over a 39.5° field of view, ≈ 2322 px/rad) one
+    // texel is ≈ 5.6 km / 400 km · 2322 ≈ 32 px; the median slant range over
+    // the frame is a little longer than the 400 km at its centre.
+    let texel = 0.05f64.to_radians();
+    let cam = scale_camera(50.0, 0.0);
+    let px = texel_photo_px(&cam, &earth, texel).unwrap();
+    let (a, _) = earth.semi_axes_m();
+    let px_per_rad = 1600.0 / (2.0 * (0.5 * 0.0359 / 0.050f64).atan());
+    let (near, far) = (400e3, 420e3);
+    let bounds = (texel * a / far * px_per_rad, texel * a / near * px_per_rad);
+    assert!(px > bounds.0 && px < bounds.1, "{px} not in {bounds:?}");
+    // Half the texel, half the pixels; twice the focal length, about twice.
+    let half = texel_photo_px(&cam, &earth, texel / 2.0).unwrap();
+    assert!((half / px - 0.5).abs() < 1e-9, "{half} {px}");
+    let long = texel_photo_px(&scale_camera(100.0, 0.0), &earth, texel).unwrap();
+    assert!((long / px - 2.0).abs() < 0.1, "{long} {px}");
+    // Looking 55° off nadir the ground is further: fewer pixels per texel.
+    let oblique = texel_photo_px(&scale_camera(50.0, 55.0), &earth, texel).unwrap();
+    assert!(oblique < 0.75 * px, "{oblique} {px}");
+    // A camera that sees no ground, or no texel, has no answer.
+    let sky = texel_photo_px(&scale_camera(50.0, 120.0), &earth, texel);
+    assert!(sky.is_none(), "{sky:?}");
+    assert!(texel_photo_px(&cam, &earth, 0.0).is_none());
+    assert!(texel_photo_px(&cam, &earth, f64::NAN).is_none());
+}
+
+#[test]
+fn matching_long_side_gives_a_texel_its_detector_pixels_within_the_bounds() {
+    let earth = EarthModel::Wgs84;
+    let cam = scale_camera(50.0, 0.0);
+    // A texel of ≈ 31 photo px wants 1600 · 2.5 / 31 ≈ 130 px: the floor.
+    let coarse = 0.05f64.to_radians();
+    assert_eq!(
+        matching_long_side(&cam, &earth, coarse, 1024),
+        MIN_MATCH_LONG_SIDE
+    );
+    // A texel of ≈ 4 photo px wants ≈ 1000 px.
+    let fine = coarse / 8.0;
+    let px = texel_photo_px(&cam, &earth, fine).unwrap();
+    let want = (MATCH_PX_PER_TEXEL * 1600.0 / px).round() as u32;
+    assert!((900..=1100).contains(&want), "{want}");
+    assert_eq!(matching_long_side(&cam, &earth, fine, 2048), want);
+    // Capped by the caller's size and by the image.
+    assert_eq!(matching_long_side(&cam, &earth, fine, 640), 640);
+    assert_eq!(matching_long_side(&cam, &earth, fine / 100.0, 4096), 1600);
+    // Without a texel (or any ground) the cap serves.
+    assert_eq!(matching_long_side(&cam, &earth, 0.0, 1024), 1024);
+}
