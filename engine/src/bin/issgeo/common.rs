@@ -207,3 +207,21 @@ pub fn parse_time(s: &str) -> Result<DateTime<Utc>> {
     }
     bail!("--time '{s}': expected an ISO 8601 time such as 2022-09-17T09:44:49Z")
 }
+
+/// A progress bar over 0..1000 (a fraction in thousandths) on stderr when
+/// it is a terminal; hidden otherwise (logs and pipes get the text lines).
+pub fn progress_bar() -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(1000);
+    if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {percent:>3}% {msg}",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+    } else {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
+    bar
+}

@@ -210,18 +210,7 @@ pub fn run_all(a: &ExpArgs) -> Result<std::process::ExitCode> {
     };
     let t = std::time::Instant::now();
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let bar = indicatif::ProgressBar::new(1000);
-    if tty {
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:40}] {percent:>3}% {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-    } else {
-        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
+    let bar = crate::common::progress_bar();
     let mut last = String::new();
     let r = run::run_with(&a.exp, &opts, &mut |frac, msg| {
         bar.set_position((1000.0 * frac).round() as u64);

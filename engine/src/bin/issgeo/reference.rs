@@ -87,18 +87,7 @@ fn build(a: BuildArgs) -> Result<()> {
         sources[without[0]].bounds_deg = Some(bounds);
     }
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let bar = indicatif::ProgressBar::new(1000);
-    if tty {
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:40}] {percent:>3}% {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-    } else {
-        bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
-    }
+    let bar = crate::common::progress_bar();
     let mut last = String::new();
     let t = std::time::Instant::now();
     let opts = BuildOptions {
